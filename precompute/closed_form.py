@@ -1,0 +1,212 @@
+"""Numpy twin of the hair shader: closed-form single scattering of R, TT and TRT under SRBF lights.
+
+ALGORITHM.md §5.  ``shaders/single_scattering.glsl`` mirrors these functions one to one (same names,
+same order, same clamps), so the two can be read side by side; the GPU tests compare them per pixel.
+
+Shapes: shading points on the leading axes ``(...)``, quadrature nodes on axis ``K`` after them,
+RGB on the last axis.  Every function keeps the input float dtype (float32 in -> the shader's math).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import marschner
+from .gaussians import (circ_gauss, circ_integral_kappa, circ_product, i0e, linear_quadrature, wrap,
+                        width_from_energy)
+from .params import LOBES
+
+SQRT_2PI = math.sqrt(2.0 * math.pi)
+LOG_B_MIN = math.log(1e-4)      # §5.4 step 1: cull a lobe whose longitudinal overlap is below 1e-4
+WIDE_SRBF = 0.5                 # §5.4 step 1: wide path above this bandwidth
+COS_MIN = 1e-3                  # §10.2
+RATIO_MAX = 4.0                 # §10.2: cos^2(theta_i)/cos^2(theta_d) <= 4
+MAX_SEGMENTS = 8                # §5.4 step 2: n in {2, 4, 8}; all three share the 9 nodes of n = 8
+LOBE_INDEX = {"R": 0, "TT": 1, "TRT": 2}
+
+
+def hair_frame(w, u, v):
+    """§1.1, §4.3: (theta, phi) of directions w in the frame (u tangent, v major axis, u x v)."""
+    return marschner.hair_angles(w, u, v)
+
+
+def longitudinal_product(alpha, beta, theta_o, theta_j, lam_j):
+    """§5.4 step 1: M_t (a Gaussian in theta_i) times the SRBF's theta Gaussian -> (log b, mu3, lam3, wide)."""
+    centre = 2.0 * alpha - theta_o
+    var_m = 8.0 * beta * beta                  # (2 sqrt2 beta)^2
+    var_j = lam_j * lam_j
+    wide = lam_j > WIDE_SRBF
+    log_b = np.where(wide, 0.0, -np.square(centre - theta_j) / (var_m + var_j))
+    mu3 = np.where(wide, centre, (centre * var_j + var_m * theta_j) / (var_m + var_j))
+    lam3 = np.where(wide, np.sqrt(var_m), np.sqrt(var_m * var_j / (var_m + var_j)))
+    return log_b, mu3, lam3, wide
+
+
+def quadrature_window(mu3, lam3):
+    """§5.4 step 2: [x_a, x_b] = mu3 -+ 3 lam3 clipped to [-pi/2, pi/2], and the segment count."""
+    lo, hi = mu3 - 3.0 * lam3, mu3 + 3.0 * lam3
+    xa, xb = np.maximum(lo, -0.5 * math.pi), np.minimum(hi, 0.5 * math.pi)
+    clipped = (lo < -0.5 * math.pi) | (hi > 0.5 * math.pi)
+    n = np.where(lam3 < 0.05, 2, np.where((lam3 >= 0.3) | clipped, 8, 4))
+    return xa, xb, n
+
+
+def srbf_azimuthal_kappa(lam_j, cos_theta_i, cos_theta_j):
+    """§4.2: sharpness 2/lam'^2 of the SRBF's azimuthal factor, lam' = lam / sqrt(cos theta_i cos theta_j)."""
+    return 2.0 * np.maximum(cos_theta_i, COS_MIN) * np.maximum(cos_theta_j, COS_MIN) / (lam_j * lam_j)
+
+
+def circular_lobe_against_srbf(a, mu, kappa, phi_o, phi_j, kappa_p):
+    """§5.3: int a g^c(phi_i; phi_o - mu, kappa) g^c(phi_i; phi_j, kappa') dphi_i = a 2pi e^l I0e(kappa3)."""
+    ell, _, kappa3 = circ_product(phi_o - mu, kappa, phi_j, kappa_p)
+    return a * np.exp(ell) * circ_integral_kappa(kappa3)
+
+
+def absorption_exponent(sigma_a, eta, theta_d):
+    """§2.5: sigma' = sigma_a / cos(theta_t), cos(theta_t) = sqrt(1 - sin^2(theta_d)/eta^2)."""
+    cos_t = np.sqrt(np.maximum(1.0 - np.square(np.sin(theta_d) / eta), 0.0))
+    return sigma_a / np.maximum(cos_t, COS_MIN)[..., None]
+
+
+def series_energy(H, p, sigma_p, eta_p):
+    """§5.2: E_t / e^{-2 p sigma'} = H0 + p sigma'/eta'^2 H2 + (p^2 sigma'^2 + p sigma'/2)/(2 eta'^4) H4."""
+    e2 = np.square(eta_p)[..., None]
+    return (H[..., 0:1] + p * sigma_p / e2 * H[..., 1:2]
+            + (p * p * np.square(sigma_p) + 0.5 * p * sigma_p) / (2.0 * np.square(e2)) * H[..., 2:3])
+
+
+def fresnel_normal(eta_p, eta_pp):
+    """§2.6: F0 = F(eta', eta'', 0) = ((eta'-1)/(eta'+1))^2/2 + ((eta''-1)/(eta''+1))^2/2."""
+    return 0.5 * (np.square((eta_p - 1.0) / (eta_p + 1.0)) + np.square((eta_pp - 1.0) / (eta_pp + 1.0)))
+
+
+def tt_lobe(prm, tables, theta_d, sigma_a):
+    """§5.2 TT: one circular Gaussian at pi with the analytic peak and an energy-exact width, per channel."""
+    eta = prm.eta
+    eta_p, eta_pp = marschner.bravais(eta, theta_d)
+    sigma_p = absorption_exponent(sigma_a, eta, theta_d)
+    energy = series_energy(tables.h_tt(eta, np.abs(theta_d)), 1.0, sigma_p, eta_p)
+    peak = (np.square(1.0 - fresnel_normal(eta_p, eta_pp)) / (4.0 * (1.0 - 1.0 / eta_p)))[..., None]
+    a, kappa = width_from_energy(np.broadcast_to(peak, energy.shape), np.maximum(energy, 0.0))
+    return a * np.exp(-2.0 * sigma_p), kappa
+
+
+def tt_inner(prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p):
+    """§5.3 TT: N_TT = a_TT 2pi e^l I0e(kappa3), the lobe at phi_o - pi against the SRBF."""
+    a, kappa = tt_lobe(prm, tables, theta_d, sigma_a)
+    return circular_lobe_against_srbf(a, math.pi, kappa, phi_o[..., None], phi_j[..., None],
+                                      kappa_p[..., None])
+
+
+def trt_lobes(prm, tables, theta_d, sigma_a, eta_s):
+    """§5.2 TRT: six signed circular Gaussians (amplitude (...,3), centre, sharpness) from the notched lobe."""
+    eta_p, _ = marschner.bravais(eta_s, theta_d)
+    sigma_p = absorption_exponent(sigma_a, eta_s, theta_d)
+    atten = np.exp(-4.0 * sigma_p)
+    energy = atten * series_energy(tables.h_trt(eta_s, np.abs(theta_d)), 2.0, sigma_p, eta_p)
+    lam_m = tables.w_trt(eta_s, np.abs(theta_d))
+    kappa_m = 2.0 / np.square(lam_m)
+    a_m = np.maximum(energy, 0.0) / circ_integral_kappa(kappa_m)[..., None]
+    h_c, phi_c, dh, t = marschner.caustic(eta_p, prm)
+    kappa_n = 1.0 / (prm.w_c * prm.w_c)
+    ell_n, mu_n, kappa_pm = circ_product(0.0 * phi_c, kappa_m, phi_c, kappa_n)   # main x one notch
+    m = kappa_m + 2.0 * kappa_n * np.cos(phi_c)                                  # main x both notches
+    kappa_4 = np.abs(m)
+    ell_4 = kappa_4 - kappa_m - 2.0 * kappa_n
+    mu_4 = np.where(m >= 0.0, 0.0, math.pi)
+    glint = (t * prm.k_G * dh / (SQRT_2PI * prm.w_c))[..., None] * marschner.attenuation(
+        2, h_c[..., None], np.asarray(eta_s)[..., None], theta_d[..., None], sigma_a)
+    tn = t[..., None]
+    return (
+        (a_m, 0.0 * phi_c, kappa_m),
+        (-tn * a_m * np.exp(ell_n)[..., None], mu_n, kappa_pm),
+        (-tn * a_m * np.exp(ell_n)[..., None], -mu_n, kappa_pm),
+        (np.square(tn) * a_m * np.exp(ell_4)[..., None], mu_4, kappa_4),
+        (glint, phi_c, np.full_like(phi_c, kappa_n)),
+        (glint, -phi_c, np.full_like(phi_c, kappa_n)),
+    )
+
+
+def trt_inner(prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p, eta_s):
+    """§5.3 TRT: max(0, sum_k a_k 2pi e^{l_k} I0e(kappa3_k)) over the six lobes."""
+    total = 0.0
+    for a, mu, kappa in trt_lobes(prm, tables, theta_d, sigma_a, eta_s):
+        total = total + circular_lobe_against_srbf(
+            a, mu[..., None], kappa[..., None], phi_o[..., None], phi_j[..., None], kappa_p[..., None])
+    return np.maximum(total, 0.0)
+
+
+def r_inner(prm, tables, theta_d, phi_o, phi_j, kappa_p):
+    """§5.3 R: N_R = I(lam') sum_k r_k(eta, theta_d) C^_k(lam', Delta), Delta = |wrap(phi_o - phi_j)|."""
+    lam_p = np.sqrt(2.0 / kappa_p)
+    delta = np.abs(wrap(phi_o - phi_j))
+    r = tables.r_k(prm.eta, np.abs(theta_d))
+    c = tables.c_hat(lam_p, np.broadcast_to(delta, lam_p.shape))
+    n_r = circ_integral_kappa(kappa_p) * np.sum(r * c, axis=-1)
+    return n_r[..., None]
+
+
+def lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, sigma_a, eta_s):
+    """§5.4 step 3: f_t(x) = N_t(x) cos^2 x / cos^2 theta_d at the nodes x (..., K), RGB last."""
+    theta_d = 0.5 * (theta_o[..., None] - x)
+    kappa_p = srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
+    po, pj = phi_o[..., None], phi_j[..., None]
+    if lobe == "R":
+        inner = r_inner(prm, tables, theta_d, po, pj, kappa_p)
+    elif lobe == "TT":
+        inner = tt_inner(prm, tables, theta_d, sigma_a, po, pj, kappa_p)
+    else:
+        inner = trt_inner(prm, tables, theta_d, sigma_a, po, pj, kappa_p, eta_s[..., None])
+    ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), COS_MIN)), RATIO_MAX)
+    return inner * ratio[..., None]
+
+
+def quadrature_nodes(xa, xb):
+    """§5.4 step 2: the 9 uniform nodes of n = 8 segments on [x_a, x_b] (n = 4 and 2 take every 2nd, 4th)."""
+    m = np.arange(MAX_SEGMENTS + 1, dtype=xa.dtype) / MAX_SEGMENTS
+    return xa[..., None] + (xb - xa)[..., None] * m
+
+
+def segment_quadrature(x, n, f, mu3, lam3):
+    """§5.4 step 4: linear quadrature on n in {2, 4, 8} uniform segments sharing the nodes x."""
+    out = 0.0
+    for segs in (2, 4, 8):
+        step = MAX_SEGMENTS // segs
+        q = linear_quadrature(x[..., None, ::step], np.moveaxis(f[..., ::step, :], -1, -2),
+                              mu3[..., None], lam3[..., None])
+        out = out + np.where((n == segs)[..., None], q, 0.0)
+    return out
+
+
+def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a):
+    """§5.4 step 5: S_{j,t} (..., 3) of one lobe under one unit-amplitude SRBF."""
+    alpha, beta = prm.lobe(lobe)
+    log_b, mu3, lam3, wide = longitudinal_product(alpha, beta, theta_o, theta_j, lam_j)
+    xa, xb, n = quadrature_window(mu3, lam3)
+    x = quadrature_nodes(xa, xb)
+    eta_s = marschner.eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o))
+    f = lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, sigma_a, eta_s)
+    f = f * np.where(wide[..., None, None], circ_gauss(x, theta_j[..., None], lam_j)[..., None], 1.0)
+    live = (log_b >= LOG_B_MIN) & (xb > xa)
+    integral = segment_quadrature(x, n, f, mu3, np.where(live, lam3, 1.0))
+    scale = np.where(live, prm.s_M * np.exp(log_b) / (SQRT_2PI * beta), 0.0)
+    return scale[..., None] * integral
+
+
+def shade(prm, tables, lights, u, v, wo, lobes=LOBES):
+    """§5.1: L_ss per lobe, {lobe: (..., 3)}, summed over the SRBF lights (axes, lam, amp) with V_j = 1."""
+    dtype = np.result_type(u, v, wo)
+    theta_o, phi_o = hair_frame(wo, u, v)
+    sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
+    if sigma_a.ndim > 1:
+        sigma_a = sigma_a[..., None, :]                     # per shading point: (..., 1, 3) over the nodes
+    out = {t: np.zeros(theta_o.shape + (3,), dtype) for t in lobes}
+    for axis, lam, amp in zip(np.asarray(lights.axes, dtype), np.asarray(lights.lam, dtype),
+                              np.asarray(lights.amp, dtype)):
+        if not np.any(amp > 0.0):
+            continue                                        # §5.5: c_j = 0
+        theta_j, phi_j = hair_frame(np.broadcast_to(axis, wo.shape), u, v)
+        for t in lobes:
+            out[t] += amp * shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_a)
+    return out

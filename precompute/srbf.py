@@ -1,0 +1,535 @@
+"""SRBF lights: the spherical Gaussian kernel, the light set, and the environment-map fit
+(ALGORITHM.md §4.1, §4.4, §4.5; VALIDATION.md §6).
+
+The fit is deterministic numpy (no scipy): greedy peel-off, then variable projection — Adam on the
+axes and log-widths, with the amplitudes re-solved by Lawson–Hanson NNLS at every step — then a
+final NNLS.  The returned light count may be smaller than requested: lobes whose combined power is
+below ``drop_fraction`` of the total are dropped (§4.5 step 5), strongest lights come first.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import os
+import time
+import warnings
+
+import numpy as np
+
+from . import cache as _cache
+from .envmap import REC709_LUMA, EnvMap, texel_solid_angles
+
+FIT_VERSION = 1
+LAMBDA_MAX = 1.5
+MAX_LIGHTS = 128
+N_WIDTH_CANDIDATES = 10
+POWER_PENALTY = 1e4
+PEAK_FACTOR = 30.0           # bright-source texels: luminance > 30 x the map's mean luminance
+PEAK_MIN_POWER = 0.02        # a bright source carries >= 2 % of the power above that level
+PEAK_LOBES_PER_SOURCE = 2
+RESEED_EVERY = 25
+AXIS_STEP = 0.5              # initial Adam step of the axes, in fit-grid texels
+LOG_WIDTH_STEP = 0.1         # initial Adam step of ln λ
+
+
+class FitError(ValueError):
+    """The fit settings are unusable; the message names the setting and its valid range."""
+
+
+# ---------------------------------------------------------------- kernel §4.1
+
+def srbf(omega, xi, lam):
+    """G(ω; ξ, λ) = exp(-|ω - ξ|²/λ²), the cancellation-free form of §4.1; broadcasts."""
+    d = np.asarray(omega) - np.asarray(xi)
+    lam = np.asarray(lam)
+    return np.exp(-np.sum(d * d, axis=-1) / (lam * lam))
+
+
+def srbf_integral(lam):
+    """∫_{S²} G dω = πλ²(1 - e^{-4/λ²}) (§4.1), via expm1."""
+    lam = np.asarray(lam)
+    lam2 = lam * lam
+    return np.pi * lam2 * -np.expm1(-4.0 / lam2)
+
+
+# ---------------------------------------------------------------- the light set
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SRBFLights:
+    """N SRBF lights: unit axes (N, 3), bandwidths lam (N,), RGB amplitudes amp (N, 3) >= 0 (§4.1)."""
+    axes: np.ndarray
+    lam: np.ndarray
+    amp: np.ndarray
+
+    def __len__(self):
+        return len(self.lam)
+
+    def rotated(self, R) -> "SRBFLights":
+        """Lights under a Mapping rotation d_img = R d_world: ξ_world = Rᵀ ξ_img (§4.4)."""
+        return SRBFLights(self.axes @ np.asarray(R, dtype=self.axes.dtype), self.lam, self.amp)
+
+    def scaled(self, s) -> "SRBFLights":
+        """Background Strength s (scalar or RGB) multiplies every amplitude (§4.4)."""
+        return SRBFLights(self.axes, self.lam, self.amp * np.asarray(s, dtype=self.amp.dtype))
+
+    def power(self) -> np.ndarray:
+        """Σ_j c_j ∫G_j per RGB channel, (3,)."""
+        return (self.amp * srbf_integral(self.lam)[:, None]).sum(axis=0)
+
+    def radiance(self, dirs) -> np.ndarray:
+        """Σ_j c_j G(ω; ξ_j, λ_j) for directions (..., 3) -> (..., 3), evaluated in chunks."""
+        dirs = np.asarray(dirs)
+        flat = dirs.reshape(-1, 3)
+        step = max(1, (1 << 21) // max(1, len(self)))
+        out = [srbf(flat[i:i + step, None, :], self.axes, self.lam) @ self.amp
+               for i in range(0, len(flat), step)]
+        return np.concatenate(out or [np.zeros((0, 3), self.amp.dtype)]).reshape(dirs.shape)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitReport:
+    """Fit quality on the fit grid (§4.5 step 6): solid-angle weighted relative L2 of the radiance,
+    log(1+L) RMSE, power ratio Σc∫G / ∫L dω (RGB summed), wall-clock seconds of the call."""
+    n_requested: int
+    n_lights: int
+    rel_l2: float
+    log_rmse: float
+    power_ratio: float
+    seconds: float
+    cache_hit: bool
+    grid: tuple
+
+
+# ---------------------------------------------------------------- NNLS (Lawson–Hanson) §4.5 steps 3, 5
+
+def nnls_gram(A, b, x0=None):
+    """min |Gx - y|² s.t. x >= 0 from the normal equations A = GᵀG, b = Gᵀy (Lawson–Hanson).
+
+    ``x0`` (feasible, >= 0) warm-starts the passive set; the answer does not depend on it beyond
+    round-off when the problem has a unique solution.
+    """
+    n = len(b)
+    x = np.zeros(n) if x0 is None else np.maximum(x0, 0.0)
+    passive = x > 0
+    tol = 1e-12 * max(float(np.abs(b).max()), 1e-300)
+    for _ in range(3 * n + 1):
+        if passive.any():
+            x, passive = _passive_solve(A, b, x, passive)
+        w = b - A @ x
+        free = ~passive & (w > tol)
+        if not free.any():
+            break
+        passive[np.argmax(np.where(free, w, -np.inf))] = True
+    return x
+
+
+def _passive_solve(A, b, x, passive):
+    """Lawson–Hanson inner loop: solve on the passive set, stepping back while a component is <= 0."""
+    while True:
+        idx = np.flatnonzero(passive)
+        s = np.zeros_like(x)
+        s[idx] = spd_solve(A[np.ix_(idx, idx)], b[idx])
+        bad = passive & (s <= 0)
+        if not bad.any():
+            return s, passive
+        ratio = np.where(bad, x / np.where(bad, x - s, 1.0), np.inf)
+        j = int(np.argmin(ratio))
+        x = x + ratio[j] * (s - x)
+        x[j] = 0.0
+        passive = passive & (x > 0)
+        x = np.where(passive, x, 0.0)
+        if not passive.any():
+            return x, passive
+
+
+def spd_solve(A, b):
+    """Solve A x = b for symmetric positive (semi-)definite A: Cholesky with a 1e-12 relative ridge,
+    then substitution in numpy (LAPACK's LU is very slow for small systems on a busy threaded BLAS)."""
+    n = len(b)
+    Lc = np.linalg.cholesky(A + np.eye(n) * (1e-12 * float(np.trace(A)) / n + 1e-300))
+    y = np.empty_like(b)
+    for i in range(n):
+        y[i] = (b[i] - Lc[i, :i] @ y[:i]) / Lc[i, i]
+    for i in range(n - 1, -1, -1):
+        y[i] = (y[i] - Lc[i + 1:, i] @ y[i + 1:]) / Lc[i, i]
+    return y
+
+
+def nnls_rgb(A, b, x0=None):
+    """nnls_gram per RGB channel: b (N, 3) -> x (N, 3)."""
+    return np.stack([nnls_gram(A, b[:, ch], None if x0 is None else x0[:, ch])
+                     for ch in range(b.shape[1])], axis=1)
+
+
+# ---------------------------------------------------------------- fit target and design matrix
+
+@dataclasses.dataclass(frozen=True)
+class _Target:
+    """Fit-grid texels: directions D (P, 3), solid angles w (P,), radiance L (P, 3), float64."""
+    D: np.ndarray
+    w: np.ndarray
+    L: np.ndarray
+
+    power: np.ndarray                 # ∫L dω per channel on the fit grid, (3,)
+
+    @classmethod
+    def of(cls, env: EnvMap):
+        return cls.with_radiance(env.directions.reshape(-1, 3), env.solid_angles.reshape(-1),
+                                 env.radiance.reshape(-1, 3).astype(np.float64))
+
+    @classmethod
+    def with_radiance(cls, D, w, L):
+        return cls(D, w, L, w @ L)
+
+    def energy(self, R):
+        """Σ_p Δω_p Σ_ch R²  (§4.5 step 2)."""
+        return float(np.einsum("p,pc,pc->", self.w, R, R))
+
+
+# Fit-internal floor of G: e^-200 keeps every product of a few G's out of the (very slow)
+# subnormal range; it changes the model by 1e-87 relative.
+LOG_FLOOR = 200.0
+
+
+def _design(D, axes, lam):
+    """G (N, P) and |d - ξ|² (N, P) for unit vectors, |d - ξ|² = 2 - 2 d·ξ in float64 (§4.1)."""
+    dist2 = np.maximum(2.0 - 2.0 * (axes @ D.T), 0.0)
+    return _floored_exp(dist2 / (lam * lam)[:, None]), dist2
+
+
+def _floored_exp(x):
+    """exp(-x) floored at e^-LOG_FLOOR (see LOG_FLOOR)."""
+    return np.exp(-np.minimum(x, LOG_FLOOR))
+
+
+def _solve_amplitudes(t: _Target, G, c0=None):
+    """Power-preserving NNLS amplitudes for a design matrix G (N, P) (§4.5 step 5) -> (c, ν).
+
+    The solid-angle weighted L2 objective gets the penalty μ(Σ_j c_j s_j - ∫L dω)² per channel,
+    s_j = Σ_p Δω_p G_jp, with μ large enough that ∫ fit = ∫ map to ~1e-4.  ν = μ(Σ c s - ∫L) is the
+    resulting multiplier (for the gradients).
+    """
+    Gw = G * t.w
+    A, s = Gw @ G.T, Gw.sum(axis=1)
+    mu = POWER_PENALTY * float(np.trace(A)) / float(s @ s)
+    c = nnls_rgb(A + mu * np.outer(s, s), Gw @ t.L + mu * np.outer(s, t.power), c0)
+    return c, mu * (s @ c - t.power)
+
+
+# ---------------------------------------------------------------- greedy peel-off §4.5 step 3
+
+def _grow(t: _Target, atoms: "_Atoms", axes, lam, c, n: int):
+    """Matching-pursuit peel-off up to n lobes: add the atom (texel-centre axis, width in λmin..1.5)
+    with the largest objective decrease on its own (gradient R - ν of the power-penalised loss),
+    re-solve all amplitudes by NNLS, discard lobes NNLS zeroes; at most 2n + 8 additions."""
+    G = _design(t.D, axes, lam)[0]
+    c, nu = _solve_amplitudes(t, G, c) if len(lam) else (c, np.zeros(3))
+    for _ in range(2 * n + 8):
+        if len(lam) >= n:
+            break
+        p, width = atoms.best((t.L - G.T @ c - nu) * t.w[:, None])
+        axes, lam = np.vstack([axes, t.D[p]]), np.append(lam, width)
+        G = np.vstack([G, _design(t.D, t.D[p:p + 1], lam[-1:])[0]])
+        c, nu = _solve_amplitudes(t, G, np.vstack([c, np.zeros(3)]))
+        live = c.sum(axis=1) > 0
+        axes, lam, G, c = axes[live], lam[live], G[live], c[live]
+    return axes, lam, c
+
+
+class _Atoms:
+    """Every texel-centre lobe of the fit grid at each candidate width, correlated with a residual
+    by FFT along the rows: G between texel centres depends on (row, row', Δcolumn) only (§4.4)."""
+
+    def __init__(self, grid):
+        h, w = grid
+        self.grid = grid
+        self.widths = np.geomspace(math.pi / h, LAMBDA_MAX, N_WIDTH_CANDIDATES)
+        theta = np.pi * (np.arange(h) + 0.5) / h
+        cos_dphi = np.cos(2.0 * np.pi * np.arange(w) / w)
+        dot = (np.sin(theta)[:, None, None] * np.sin(theta)[None, :, None] * cos_dphi
+               + (np.cos(theta)[:, None] * np.cos(theta)[None, :])[:, :, None])
+        dist2 = np.maximum(2.0 - 2.0 * dot, 0.0)                                # (row_j, row, Δc)
+        K = _floored_exp(dist2[None] / (self.widths ** 2)[:, None, None, None])  # (λ, row_j, row, Δc)
+        self.norm = np.einsum("ljrc,r->lj", K * K, texel_solid_angles(h, w)[:, 0])  # <g, g>_w
+        self.K_hat = _float32_flushed(np.fft.rfft(K, axis=-1).real.transpose(0, 3, 1, 2))
+
+    def best(self, X):
+        """(texel index, width) of the atom maximising Σ_ch max(<R, g>_w, 0)² / <g, g>_w; X = w R."""
+        h, w = self.grid
+        X_hat = np.fft.rfft(X.reshape(h, w, 3), axis=1).transpose(1, 0, 2)       # (f, row, ch)
+        X_ri = _float32_flushed(np.concatenate([X_hat.real, X_hat.imag], axis=-1))
+        C = self.K_hat @ X_ri                                                    # (λ, f, row_j, 6)
+        corr = np.fft.irfft(C[..., :3] + 1j * C[..., 3:], n=w, axis=1)           # (λ, c_j, row_j, ch)
+        gain = (np.maximum(corr, 0.0) ** 2).sum(axis=-1) / self.norm[:, None, :]
+        i, col, row = np.unravel_index(int(np.argmax(gain)), gain.shape)
+        return row * w + col, float(self.widths[i])
+
+
+@functools.lru_cache(maxsize=1)
+def _atoms(grid) -> _Atoms:
+    return _Atoms(grid)
+
+
+def _float32_flushed(x):
+    """Contiguous float32 copy scaled to max |x| = 1 with |x| < 1e-30 set to 0 (no subnormals; the
+    argmax of the gains does not depend on the scale)."""
+    x = x / max(float(np.abs(x).max()), 1e-300)
+    return np.ascontiguousarray(np.where(np.abs(x) < 1e-30, 0.0, x), dtype=np.float32)
+
+
+# ---------------------------------------------------------------- joint refinement §4.5 step 4
+
+def _refine(t: _Target, atoms: _Atoms, axes, lam, c, iterations: int):
+    """Adam on (ξ, log λ) with amplitudes re-solved by NNLS each step (variable projection).
+
+    Gradients: ∂G/∂ξ = (2/λ²) G (d - (d·ξ)ξ), ∂G/∂lnλ = (2|d - ξ|²/λ²) G.  Axes are renormalised
+    after every step, log λ clamped to [ln λmin, ln 1.5]; cosine-decayed steps; lobes NNLS zeroes
+    are re-seeded by peel-off every RESEED_EVERY steps in the first half; the best iterate wins.
+    """
+    n, texel = len(lam), float(atoms.widths[0])
+    s = np.log(lam)
+    lo, hi = math.log(texel), math.log(LAMBDA_MAX)
+    scale = 1.0 / max(t.energy(t.L), 1e-300)
+    moments = np.zeros((4, n, 3))                # Adam m, v for the axes; m, v for log λ in [..., 0]
+    best = (np.inf, axes, s)
+    for it in range(iterations + 1):
+        G, dist2 = _design(t.D, axes, np.exp(s))
+        c, nu = _solve_amplitudes(t, G, c)
+        R = t.L - G.T @ c
+        E = t.energy(R) * scale
+        if E < best[0]:
+            best = (E, axes, s)
+        if it == iterations:
+            break
+        live = c.sum(axis=1) > 0
+        if it % RESEED_EVERY == 0 and 0 < it <= iterations // 2 and not live.all():
+            axes, lam, c = _grow(t, atoms, axes[live], np.exp(s[live]), c[live], n)
+            s, moments = np.log(lam), np.concatenate(
+                [moments[:, live], np.zeros((4, len(lam) - live.sum(), 3))], axis=1)
+            continue
+        M = (c @ ((R - nu) * t.w[:, None]).T) * G * scale
+        inv = np.exp(-2.0 * s)
+        gx = -4.0 * inv[:, None] * (M @ t.D)
+        gx -= np.sum(gx * axes, axis=1, keepdims=True) * axes
+        gs = -4.0 * inv * np.einsum("np,np->n", M, dist2)
+        decay = 0.5 * (1.0 + math.cos(math.pi * it / iterations))
+        step_x = _adam(moments[0], moments[1], gx, it)
+        step_s = _adam(moments[2], moments[3], np.repeat(gs[:, None], 3, axis=1), it)[:, 0]
+        axes = axes - (AXIS_STEP * texel * decay) * step_x
+        axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+        s = np.clip(s - (LOG_WIDTH_STEP * decay) * step_s, lo, hi)
+    return best[1], np.exp(best[2])
+
+
+def _adam(m, v, g, it, b1=0.9, b2=0.999):
+    """One Adam moment update in place -> bias-corrected unit step m̂/(√v̂ + ε)."""
+    m *= b1
+    m += (1.0 - b1) * g
+    v *= b2
+    v += (1.0 - b2) * g * g
+    mh, vh = m / (1.0 - b1 ** (it + 1)), v / (1.0 - b2 ** (it + 1))
+    return mh / (np.sqrt(vh) + 1e-12 * math.sqrt(float(vh.max()) + 1e-300))
+
+
+# ---------------------------------------------------------------- bright sources (VALIDATION §6)
+
+def _bright_sources(t: _Target, grid):
+    """Texels of the compact bright sources (suns, lamps) and their number.
+
+    A source is a 4-connected group (wrapping in u) of texels brighter than τ = PEAK_FACTOR x the
+    mean luminance whose luminance above τ carries >= PEAK_MIN_POWER of the map's power.
+    -> (flat texel indices of all sources, number of sources, τ).
+    """
+    lum = t.L @ REC709_LUMA
+    total = float(t.w @ lum)
+    tau = PEAK_FACTOR * total / float(t.w.sum())
+    groups = [g for g in _components(lum > tau, grid)
+              if float(t.w[g] @ (lum[g] - tau)) >= PEAK_MIN_POWER * total]
+    return np.sort(np.concatenate(groups or [np.zeros(0, int)])), len(groups), tau
+
+
+def _components(mask, grid):
+    """4-connected components of a flat (H*W,) mask on the lat-long grid, wrapping in u (union-find)."""
+    h, w = grid
+    parent = {int(i): int(i) for i in np.flatnonzero(mask)}
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in parent:
+        r, col = divmod(i, w)
+        for j in (r * w + (col + 1) % w, i + w if r + 1 < h else -1):
+            if j in parent:
+                parent[root(i)] = root(j)
+    groups = {}
+    for i in parent:
+        groups.setdefault(root(i), []).append(i)
+    return [np.array(g) for g in groups.values()]
+
+
+def _split(t: _Target, texels, tau):
+    """(base, peaks): the map with the source texels clipped to luminance τ (colour kept), and the
+    light above τ, which sums with the base to the map."""
+    lum = t.L[texels] @ REC709_LUMA
+    base, peaks = t.L.copy(), np.zeros_like(t.L)
+    base[texels] *= (tau / lum)[:, None]
+    peaks[texels] = t.L[texels] - base[texels]
+    return _Target.with_radiance(t.D, t.w, base), _Target.with_radiance(t.D, t.w, peaks)
+
+
+# ---------------------------------------------------------------- final NNLS, culling, report
+
+def _fit_part(t: _Target, atoms: _Atoms, n: int, iterations: int, drop_power: float):
+    """Peel-off, refinement and final NNLS of n lobes on one map (§4.5 steps 3–5)."""
+    empty = np.zeros((0, 3))
+    axes, lam, c = _grow(t, atoms, empty, np.zeros(0), empty, n)
+    axes, lam = _refine(t, atoms, axes, lam, c, iterations)
+    return _final_lights(t, axes, lam, drop_power)
+
+
+def _final_lights(t: _Target, axes, lam, drop_power: float) -> SRBFLights:
+    """Final NNLS; drop the weakest lobes while their combined power (RGB sum) stays below
+    drop_power (zero-power lobes always go), and re-solve (§4.5 step 5)."""
+    c = _solve_amplitudes(t, _design(t.D, axes, lam)[0])[0]
+    power = c.sum(axis=1) * srbf_integral(lam)
+    order = np.argsort(power, kind="stable")
+    keep = np.sort(order[(np.cumsum(power[order]) > drop_power) & (power[order] > 0)])
+    axes, lam = axes[keep], lam[keep]
+    return SRBFLights(axes, lam, _solve_amplitudes(t, _design(t.D, axes, lam)[0])[0])
+
+
+def _strongest_first(parts) -> SRBFLights:
+    """Concatenate light sets, ordered by power (RGB sum), strongest first."""
+    axes, lam, amp = (np.concatenate([getattr(p, k) for p in parts]) for k in ("axes", "lam", "amp"))
+    order = np.argsort(-(amp.sum(axis=1) * srbf_integral(lam)), kind="stable")
+    return SRBFLights(axes[order], lam[order], amp[order])
+
+
+def _report(t: _Target, lights: SRBFLights, n_requested, grid, seconds, cache_hit) -> FitReport:
+    """Solid-angle weighted rel. L2, log(1+L) RMSE, power ratio on the fit grid (§4.5 step 6)."""
+    F = lights.radiance(t.D)
+    rel = math.sqrt(t.energy(t.L - F) / t.energy(t.L))
+    dlog = np.log1p(t.L) - np.log1p(np.maximum(F, 0.0))
+    log_rmse = math.sqrt(t.energy(dlog) / (3.0 * t.w.sum()))
+    ratio = float(lights.power().sum() / t.power.sum())
+    return FitReport(n_requested, len(lights), rel, log_rmse, ratio, seconds, cache_hit, grid)
+
+
+# ---------------------------------------------------------------- public fit entry points
+
+def _as_envmap(envmap) -> EnvMap:
+    if isinstance(envmap, EnvMap):
+        return envmap
+    if isinstance(envmap, (str, os.PathLike)):
+        return EnvMap.from_file(envmap)
+    return EnvMap.from_array(envmap)
+
+
+def _check_settings(n_lights, fit_height, iterations, drop_fraction):
+    if not (isinstance(n_lights, (int, np.integer)) and 1 <= n_lights <= MAX_LIGHTS):
+        raise FitError(f"n_lights={n_lights!r}: ask for an integer number of SRBF lights in "
+                       f"[1, {MAX_LIGHTS}]")
+    if not (isinstance(fit_height, (int, np.integer)) and 8 <= fit_height <= 512):
+        raise FitError(f"fit_height={fit_height!r}: use an integer fit-grid height in [8, 512]")
+    if not (isinstance(iterations, (int, np.integer)) and iterations >= 0):
+        raise FitError(f"iterations={iterations!r}: use a non-negative integer")
+    if not 0.0 <= drop_fraction < 0.1:
+        raise FitError(f"drop_fraction={drop_fraction!r}: use a power fraction in [0, 0.1)")
+
+
+def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 150,
+             drop_fraction: float = 0.005):
+    """Fit N SRBF lights to an environment (EnvMap, (H, W, 3|4) array, or EXR path) (§4.5).
+
+    -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
+    (fit_height, 2 fit_height); λmin is one fit-grid texel (π/fit_height ≈ 0.05 at 128x64).
+    Compact bright sources (suns, lamps) are peeled off first: the light above a level τ is fitted
+    with min(n // 4, 2 x sources) lobes, the rest of the map (sources clipped at τ) with the others.
+    Each part is fitted in linear radiance with its power preserved, so sources cannot pull the
+    sky's light into themselves.  len(lights) <= n_lights (negligible lobes dropped).
+    """
+    t0 = time.perf_counter()
+    _check_settings(n_lights, fit_height, iterations, drop_fraction)
+    env = _as_envmap(envmap)
+    grid = (fit_height, 2 * fit_height)
+    t = _Target.of(env if env.shape == grid else env.downsample(*grid))
+    atoms, n = _atoms(grid), int(n_lights)
+    texels, n_sources, tau = _bright_sources(t, grid)
+    n_peak = min(n // 4, PEAK_LOBES_PER_SOURCE * n_sources)
+    drop_power = drop_fraction * float(t.power.sum())
+    if n_peak == 0:
+        parts = [_fit_part(t, atoms, n, iterations, drop_power)]
+    else:
+        base, peaks = _split(t, texels, tau)
+        parts = [_fit_part(peaks, atoms, n_peak, iterations, drop_power),
+                 _fit_part(base, atoms, n - n_peak, iterations, drop_power)]
+    lights = _strongest_first(parts)
+    return lights, _report(t, lights, n, grid, time.perf_counter() - t0, False)
+
+
+# ---------------------------------------------------------------- cache
+
+def cache_path(envmap, n_lights: int, cache=None, **settings) -> str:
+    """Cache file of a fit: content hash of the sanitised radiance + n_lights + settings + FIT_VERSION."""
+    env = _as_envmap(envmap)
+    return os.path.join(_cache.cache_dir(cache), f"srbf_{_cache_key(env, n_lights, settings)[:40]}.npz")
+
+
+def _cache_key(env: EnvMap, n_lights, settings) -> str:
+    return _cache.content_hash(FIT_VERSION, env.radiance, int(n_lights), sorted(settings.items()))
+
+
+def fit_srbf_cached(envmap, n_lights: int, cache=None, **settings):
+    """fit_srbf through the fit cache; a missing, stale or corrupt cache file is refitted and
+    overwritten atomically.  -> (SRBFLights, FitReport with cache_hit)."""
+    t0 = time.perf_counter()
+    env = _as_envmap(envmap)
+    key = _cache_key(env, n_lights, settings)
+    path = cache_path(env, n_lights, cache, **settings)
+    hit = _read_cache(path, key)
+    if hit is not None:
+        lights, fields = hit
+        return lights, dataclasses.replace(fields, seconds=time.perf_counter() - t0, cache_hit=True)
+    lights, report = fit_srbf(env, n_lights, **settings)
+    try:
+        _write_cache(path, key, lights, report)
+    except OSError as e:
+        warnings.warn(f"SRBF fit cache not written ({e}); the fit is used uncached", RuntimeWarning,
+                      stacklevel=2)
+    return lights, dataclasses.replace(report, seconds=time.perf_counter() - t0)
+
+
+_REPORT_FLOATS = ("rel_l2", "log_rmse", "power_ratio", "seconds")
+
+
+def _write_cache(path, key, lights: SRBFLights, report: FitReport):
+    with _cache.atomic_path(path, ".npz") as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, key=np.array(key), version=np.array(FIT_VERSION), axes=lights.axes,
+                     lam=lights.lam, amp=lights.amp, n_requested=np.array(report.n_requested),
+                     grid=np.array(report.grid),
+                     **{k: np.array(getattr(report, k)) for k in _REPORT_FLOATS})
+
+
+def _read_cache(path, key):
+    """(SRBFLights, FitReport) from a valid cache file, else None (missing/stale/corrupt)."""
+    if not os.path.isfile(path):
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) != key or int(z["version"]) != FIT_VERSION:
+                return None
+            axes, lam, amp = (np.array(z[k], np.float64) for k in ("axes", "lam", "amp"))
+            n = len(lam)
+            if axes.shape != (n, 3) or amp.shape != (n, 3) or not (
+                    np.isfinite(axes).all() and np.isfinite(lam).all() and np.isfinite(amp).all()):
+                return None
+            report = FitReport(int(z["n_requested"]), n, *(float(z[k]) for k in _REPORT_FLOATS),
+                               False, tuple(int(g) for g in z["grid"]))
+    except Exception:                          # truncated zip, bad pickle-free arrays, missing keys
+        return None
+    return SRBFLights(axes, lam, amp), report
