@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from . import marschner
-from .gaussians import (circ_gauss, circ_integral_kappa, circ_product, i0e, linear_quadrature, wrap,
+from .gaussians import (circ_integral_kappa, circ_product, i0e, linear_quadrature, wrap,
                         width_from_energy)
 from .params import LOBES
 
@@ -41,6 +41,18 @@ def longitudinal_product(alpha, beta, theta_o, theta_j, lam_j):
     mu3 = np.where(wide, centre, (centre * var_j + var_m * theta_j) / (var_m + var_j))
     lam3 = np.where(wide, np.sqrt(var_m), np.sqrt(var_m * var_j / (var_m + var_j)))
     return log_b, mu3, lam3, wide
+
+
+def srbf_theta_correction(x, theta_j, lam_j, wide):
+    """§5.4 step 1: the factor that makes the quadrature integrate the exact g^c(theta_i; theta_j, lam_j).
+
+    Wide path: g^c itself (the Gaussian product took b = 1).  Narrow path [PROP]: g^c / g =
+    exp((d^2 - 4 sin^2(d/2)) / lam^2) >= 1, d = x - theta_j, which removes the g^c ~ g error of §3.1
+    in the SRBF's tails and makes the two paths meet at lam_j = 0.5.
+    """
+    d = x - theta_j
+    circ = -np.square(2.0 * np.sin(0.5 * d)) / (lam_j * lam_j)
+    return np.exp(np.where(wide, circ, circ + np.square(d) / (lam_j * lam_j)))
 
 
 def quadrature_window(mu3, lam3):
@@ -138,12 +150,12 @@ def trt_inner(prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p, eta_s):
 
 
 def r_inner(prm, tables, theta_d, phi_o, phi_j, kappa_p):
-    """§5.3 R: N_R = I(lam') sum_k r_k(eta, theta_d) C^_k(lam', Delta), Delta = |wrap(phi_o - phi_j)|."""
+    """§5.3 R: N_R = max(0, I(lam') sum_k r_k C^_k(lam', Delta)), Delta = |wrap(phi_o - phi_j)| (§10.9)."""
     lam_p = np.sqrt(2.0 / kappa_p)
     delta = np.abs(wrap(phi_o - phi_j))
     r = tables.r_k(prm.eta, np.abs(theta_d))
     c = tables.c_hat(lam_p, np.broadcast_to(delta, lam_p.shape))
-    n_r = circ_integral_kappa(kappa_p) * np.sum(r * c, axis=-1)
+    n_r = np.maximum(circ_integral_kappa(kappa_p) * np.sum(r * c, axis=-1), 0.0)
     return n_r[..., None]
 
 
@@ -187,7 +199,7 @@ def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, si
     x = quadrature_nodes(xa, xb)
     eta_s = marschner.eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o))
     f = lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, sigma_a, eta_s)
-    f = f * np.where(wide[..., None, None], circ_gauss(x, theta_j[..., None], lam_j)[..., None], 1.0)
+    f = f * srbf_theta_correction(x, theta_j[..., None], lam_j, wide[..., None])[..., None]
     live = (log_b >= LOG_B_MIN) & (xb > xa)
     integral = segment_quadrature(x, n, f, mu3, np.where(live, lam3, 1.0))
     scale = np.where(live, prm.s_M * np.exp(log_b) / (SQRT_2PI * beta), 0.0)

@@ -161,11 +161,21 @@ def downsample(env, h2: int, w2: int) -> np.ndarray:
     Exact for piecewise-constant texels and any sizes (dividing or not), so ∫L dω is preserved.
     """
     env = np.asarray(env)
-    h, w = env.shape[:2]
-    x = env.astype(np.float64)
-    x = _interval_means(x, np.linspace(0.0, 1.0, w + 1), np.linspace(0.0, 1.0, w2 + 1), axis=1)
-    x = _interval_means(x, -row_edges_cos(h), -row_edges_cos(h2), axis=0)
-    return x.astype(env.dtype)
+    return resample_rows(resample_columns(env, w2), h2).astype(env.dtype)
+
+
+def resample_columns(x, w2: int, chunk_rows: int = 256) -> np.ndarray:
+    """Area-correct resampling of the columns of (H, W, C) to (H, w2, C), float64, in row chunks."""
+    edges, new_edges = np.linspace(0.0, 1.0, x.shape[1] + 1), np.linspace(0.0, 1.0, w2 + 1)
+    return np.concatenate([_interval_means(np.asarray(x[i:i + chunk_rows], np.float64), edges,
+                                           new_edges, axis=1)
+                           for i in range(0, x.shape[0], chunk_rows)])
+
+
+def resample_rows(x, h2: int) -> np.ndarray:
+    """Area-correct (solid-angle) resampling of the rows of (H, W, C) to (h2, W, C), float64."""
+    return _interval_means(np.asarray(x, np.float64), -row_edges_cos(x.shape[0]),
+                           -row_edges_cos(h2), axis=0)
 
 
 def _interval_means(x, edges, new_edges, axis):

@@ -35,6 +35,7 @@ MAX_LEVEL = 4             # at most 2^4 times the level-0 resolution
 ZERO_FLOOR = 1e-10        # results below this fraction of ∫G count as zero in the convergence test
 LIGHT_CHUNK = 1 << 17     # shading points x lights per scattering call in directional_reference
 METHODS = ("h", "phi")
+KINK_GRADING = 0.2 * np.array([0.0, -1.0, 1.0, -0.25, 0.25, -1 / 16, 1 / 16, -1 / 64, 1 / 64])  # geometric panels
 F_MIN = 1e-20             # h-integrand nodes whose SRBF factor is below this are skipped
 
 
@@ -60,6 +61,7 @@ def periodic_trapezoid(centre, n):
     return centre + TWO_PI * np.arange(n) / n - TWO_PI * (np.arange(n) >= n // 2), np.full(n, TWO_PI / n)
 
 
+@functools.lru_cache(maxsize=64)
 def trt_switch_eta_p(prm):
     """TRT Bravais indices η' where the model of §2.7 has kinks: 2, 2 + Δη*, and where Δh reaches Δh_M."""
     lo, hi = 1.0 + 1e-9, 2.0
@@ -85,7 +87,8 @@ def theta_kinks(prm, lobe, theta_o):
     kinks = [np.array([theta_o - 2.0 * tir, theta_o + 2.0 * tir])]
     if lobe == "TRT" and prm.ecc == 1.0:
         kinks += [theta_i_of_eta_p(prm.eta, e, theta_o) for e in trt_switch_eta_p(prm)]
-    return np.concatenate(kinks)
+    kinks = np.concatenate(kinks)
+    return (kinks[:, None] + KINK_GRADING).ravel()
 
 
 def theta_breaks(theta_o, theta_j, lam, alpha, beta, kinks=()):
@@ -161,7 +164,7 @@ def _gauss_unit(x, w):
 def inner_h(p, prm, theta_d, f, n_panels, n_phi):
     """∫ N_p(φ) f(φ) dφ = ½∫ A_p(sin γ) f(φ(p, sin γ)) cos γ dγ (§2.5), plus the TRT notch and glints (§2.7).
 
-    theta_d (K,); f(φ) maps wrapped φ (K, n) to (K, n); returns (K, 3).
+    theta_d (K,); f(φ) maps wrapped φ of shape (K, n) or (1, n) to (K, n); returns (K, 3).
     """
     eta_p, eta_pp = (e[:, None] for e in marschner.bravais(prm.eta, theta_d))
     gamma, wg = gamma_rule(eta_pp, n_panels)
@@ -173,7 +176,7 @@ def inner_h(p, prm, theta_d, f, n_panels, n_phi):
         notch = (1.0 - t * np.exp(-0.5 * ((phi - phi_c) / prm.w_c) ** 2)) \
             * (1.0 - t * np.exp(-0.5 * ((phi + phi_c) / prm.w_c) ** 2))
         weight = weight * notch
-    live = weight > F_MIN * wg                          # A_p only where f matters (narrow SRBFs)
+    live = np.abs(weight) > F_MIN * wg                  # A_p only where f matters (narrow SRBFs)
     row = np.broadcast_to(np.arange(theta_d.size)[:, None], h.shape)[live]
     a = marschner.attenuation(p, h[live][:, None], prm.eta, theta_d[row][:, None], prm.sigma())
     part = weight[live][:, None] * a
@@ -284,8 +287,8 @@ def srbf_reference_batch(prm, xi, lam, u, v, wo, lobe, tol=1e-6, method=None):
     lam = np.asarray(lam, dtype=np.float64)[..., None]
     xi, lam, u, v, wo = np.broadcast_arrays(xi, lam, u, v, wo)
     shape = xi.shape[:-1]
-    out = [srbf_reference(prm, *case, lobe, tol=tol, method=method)
-           for case in zip(*(a.reshape(-1, 3) for a in (xi, u, v, wo)), lam.reshape(-1, 3)[:, 0])]
+    out = [srbf_reference(prm, x, lm[0], uu, vv, w, lobe, tol=tol, method=method)
+           for x, lm, uu, vv, w in zip(*(a.reshape(-1, 3) for a in (xi, lam, u, v, wo)))]
     return np.asarray(out).reshape(shape + (3,))
 
 

@@ -18,7 +18,8 @@ import warnings
 import numpy as np
 
 from . import cache as _cache
-from .envmap import REC709_LUMA, EnvMap, texel_solid_angles
+from .envmap import (REC709_LUMA, EnvMap, direction_to_uv, resample_columns, resample_rows,
+                     texel_solid_angles, uv_to_direction)
 
 FIT_VERSION = 1
 LAMBDA_MAX = 1.5
@@ -26,8 +27,8 @@ MAX_LIGHTS = 128
 N_WIDTH_CANDIDATES = 10
 POWER_PENALTY = 1e4
 PEAK_FACTOR = 30.0           # bright-source texels: luminance > 30 x the map's mean luminance
-PEAK_MIN_POWER = 0.02        # a bright source carries >= 2 % of the power above that level
-PEAK_LOBES_PER_SOURCE = 2
+PEAK_MIN_POWER = 0.03        # a bright source carries >= 3 % of the power above that level
+SOURCE_MARGIN = 3.0          # full-resolution source windows reach 3 fit-grid texels beyond it
 RESEED_EVERY = 25
 AXIS_STEP = 0.5              # initial Adam step of the axes, in fit-grid texels
 LOG_WIDTH_STEP = 0.1         # initial Adam step of ln λ
@@ -280,18 +281,19 @@ def _float32_flushed(x):
 
 # ---------------------------------------------------------------- joint refinement §4.5 step 4
 
-def _refine(t: _Target, atoms: _Atoms, axes, lam, c, iterations: int):
+def _refine(t: _Target, axes, lam, c, iterations: int, lam_lo: float, lam_hi: float, reseed=None):
     """Adam on (ξ, log λ) with amplitudes re-solved by NNLS each step (variable projection).
 
     Gradients: ∂G/∂ξ = (2/λ²) G (d - (d·ξ)ξ), ∂G/∂lnλ = (2|d - ξ|²/λ²) G.  Axes are renormalised
-    after every step, log λ clamped to [ln λmin, ln 1.5]; cosine-decayed steps; lobes NNLS zeroes
-    are re-seeded by peel-off every RESEED_EVERY steps in the first half; the best iterate wins.
+    after every step, log λ clamped to [ln lam_lo, ln lam_hi]; cosine-decayed steps (axes start at
+    AXIS_STEP x lam_lo); lobes NNLS zeroes are re-seeded by ``reseed(axes, lam, c, n)`` every
+    RESEED_EVERY steps in the first half; the best iterate wins.  -> (axes, lam).
     """
-    n, texel = len(lam), float(atoms.widths[0])
+    n = len(lam)
     s = np.log(lam)
-    lo, hi = math.log(texel), math.log(LAMBDA_MAX)
+    lo, hi = math.log(lam_lo), math.log(lam_hi)
     scale = 1.0 / max(t.energy(t.L), 1e-300)
-    moments = np.zeros((4, n, 3))                # Adam m, v for the axes; m, v for log λ in [..., 0]
+    moments = np.zeros((4, n, 3))                # Adam m, v of the axes; of log λ (in column 0)
     best = (np.inf, axes, s)
     for it in range(iterations + 1):
         G, dist2 = _design(t.D, axes, np.exp(s))
@@ -303,8 +305,9 @@ def _refine(t: _Target, atoms: _Atoms, axes, lam, c, iterations: int):
         if it == iterations:
             break
         live = c.sum(axis=1) > 0
-        if it % RESEED_EVERY == 0 and 0 < it <= iterations // 2 and not live.all():
-            axes, lam, c = _grow(t, atoms, axes[live], np.exp(s[live]), c[live], n)
+        if reseed is not None and it % RESEED_EVERY == 0 and 0 < it <= iterations // 2 \
+                and not live.all():
+            axes, lam, c = reseed(axes[live], np.exp(s[live]), c[live], n)
             s, moments = np.log(lam), np.concatenate(
                 [moments[:, live], np.zeros((4, len(lam) - live.sum(), 3))], axis=1)
             continue
@@ -316,7 +319,7 @@ def _refine(t: _Target, atoms: _Atoms, axes, lam, c, iterations: int):
         decay = 0.5 * (1.0 + math.cos(math.pi * it / iterations))
         step_x = _adam(moments[0], moments[1], gx, it)
         step_s = _adam(moments[2], moments[3], np.repeat(gs[:, None], 3, axis=1), it)[:, 0]
-        axes = axes - (AXIS_STEP * texel * decay) * step_x
+        axes = axes - (AXIS_STEP * lam_lo * decay) * step_x
         axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
         s = np.clip(s - (LOG_WIDTH_STEP * decay) * step_s, lo, hi)
     return best[1], np.exp(best[2])
@@ -334,19 +337,22 @@ def _adam(m, v, g, it, b1=0.9, b2=0.999):
 
 # ---------------------------------------------------------------- bright sources (VALIDATION §6)
 
-def _bright_sources(t: _Target, grid):
-    """Texels of the compact bright sources (suns, lamps) and their number.
+def _bright_sources(t: _Target, grid, n_max: int):
+    """Texel groups of the compact bright sources (suns, lamps), strongest first, at most n_max.
 
     A source is a 4-connected group (wrapping in u) of texels brighter than τ = PEAK_FACTOR x the
     mean luminance whose luminance above τ carries >= PEAK_MIN_POWER of the map's power.
-    -> (flat texel indices of all sources, number of sources, τ).
+    -> (list of texel-index arrays, τ).
     """
     lum = t.L @ REC709_LUMA
     total = float(t.w @ lum)
     tau = PEAK_FACTOR * total / float(t.w.sum())
-    groups = [g for g in _components(lum > tau, grid)
-              if float(t.w[g] @ (lum[g] - tau)) >= PEAK_MIN_POWER * total]
-    return np.sort(np.concatenate(groups or [np.zeros(0, int)])), len(groups), tau
+    groups = []
+    for g in _components(lum > tau, grid):
+        excess = float(t.w[g] @ (lum[g] - tau))
+        if excess >= PEAK_MIN_POWER * total:
+            groups.append((-excess, int(g.min()), g))
+    return [g for *_, g in sorted(groups, key=lambda e: e[:2])[:n_max]], tau
 
 
 def _components(mask, grid):
@@ -371,23 +377,106 @@ def _components(mask, grid):
     return [np.array(g) for g in groups.values()]
 
 
-def _split(t: _Target, texels, tau):
-    """(base, peaks): the map with the source texels clipped to luminance τ (colour kept), and the
-    light above τ, which sums with the base to the map."""
-    lum = t.L[texels] @ REC709_LUMA
-    base, peaks = t.L.copy(), np.zeros_like(t.L)
-    base[texels] *= (tau / lum)[:, None]
-    peaks[texels] = t.L[texels] - base[texels]
-    return _Target.with_radiance(t.D, t.w, base), _Target.with_radiance(t.D, t.w, peaks)
+@dataclasses.dataclass(frozen=True)
+class _Source:
+    """One bright source at full resolution: a window of texels (rows r0:r1, columns cols) around
+    it, with the light above τ there as the fit target, and the start values of its lobe."""
+    rows: slice
+    cols: np.ndarray
+    target: _Target
+    axis: np.ndarray
+    lam: float
+    lam_max: float
+
+
+def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
+    """Each fit-grid source group -> its _Source on the full-resolution map (§4.5 step 4, sharp sun).
+
+    The window reaches SOURCE_MARGIN fit-grid texels (or 3 x the source's angular spread) beyond the
+    source; the lobe width is bounded by a third of that margin so its tails stay in the window.
+    """
+    H, W = env.shape
+    h, w = grid
+    sources = []
+    for g in groups:
+        e = t.w[g] * (t.L[g] @ REC709_LUMA - tau)
+        axis = _unit(e @ t.D[g])
+        extent = float(np.arccos(np.clip(t.D[g] @ axis, -1.0, 1.0)).max()) + math.pi / h
+        spread = math.sqrt(float(e @ (2.0 - 2.0 * (t.D[g] @ axis))) / float(e.sum()))
+        margin = max(SOURCE_MARGIN * math.pi / h, 3.0 * spread)
+        rows, cols = _window(axis, extent + margin, H, W)
+        D = texel_directions_window(H, W, rows, cols)
+        omega = np.repeat(texel_solid_angles(H, W)[rows, :1], len(cols), axis=1).reshape(-1)
+        L = env.radiance[rows][:, cols].reshape(-1, 3).astype(np.float64)
+        fit_row = (np.arange(H)[rows] * h // H)[:, None]
+        fit_col = (cols * w // W)[None, :]
+        inside = np.isin((fit_row * w + fit_col).reshape(-1), g)
+        lum = L @ REC709_LUMA
+        excess = np.where((inside & (lum > tau))[:, None],
+                          L * (1.0 - tau / np.maximum(lum, tau))[:, None], 0.0)
+        target = _Target.with_radiance(D, omega, excess)
+        ex = omega * (excess @ REC709_LUMA)
+        axis = _unit(ex @ D)
+        lam_min, lam_max = math.pi / H, margin / 3.0
+        lam = math.sqrt(float(ex @ (2.0 - 2.0 * (D @ axis))) / float(ex.sum()))
+        sources.append(_Source(rows, cols, target, axis, min(max(lam, lam_min), lam_max), lam_max))
+    return sources
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _window(axis, radius, H, W):
+    """Full-resolution rows (slice) and columns (array, wrapping in u) within `radius` of axis."""
+    theta = math.acos(max(-1.0, min(1.0, float(axis[2]))))
+    r0 = max(0, int(math.floor((theta - radius) / math.pi * H)))
+    r1 = min(H, int(math.ceil((theta + radius) / math.pi * H)))
+    sin_min = min(math.sin(r0 * math.pi / H), math.sin(r1 * math.pi / H))
+    if r0 == 0 or r1 == H or radius >= math.pi * sin_min:
+        return slice(r0, r1), np.arange(W)
+    u = float(direction_to_uv(axis)[0])
+    half = int(math.ceil(radius / (2.0 * math.pi * sin_min) * W)) + 1
+    c = int(math.floor(u * W))
+    return slice(r0, r1), np.unique((c + np.arange(-half, half + 1)) % W)
+
+
+def texel_directions_window(H, W, rows: slice, cols):
+    """Texel-centre directions of the full-resolution window rows x cols, flattened (n, 3)."""
+    u = (np.asarray(cols) + 0.5) / W
+    v = 1.0 - (np.arange(H)[rows] + 0.5) / H
+    return uv_to_direction(u[None, :], v[:, None]).reshape(-1, 3)
+
+
+def _window_to_grid(sources, values, full_shape, grid):
+    """Area-correct fit-grid image (h*w, 3) of per-window full-resolution radiance values."""
+    H, W = full_shape
+    h, w = grid
+    cols_avg = np.zeros((H, w, 3))
+    for src, val in zip(sources, values):
+        band = np.zeros((src.rows.stop - src.rows.start, W, 3))
+        band[:, src.cols] = val.reshape(band.shape[0], len(src.cols), 3)
+        cols_avg[src.rows] += resample_columns(band, w)
+    return resample_rows(cols_avg, h).reshape(-1, 3)
+
+
+def _fit_source(src: _Source, H: int, iterations: int) -> SRBFLights:
+    """One lobe per source, refined at full resolution (λ >= one full-resolution texel), with its
+    power preserved (§4.5 step 4, "refit that one lobe at full resolution")."""
+    t, axes, lam = src.target, src.axis[None, :], np.array([src.lam])
+    c = _solve_amplitudes(t, _design(t.D, axes, lam)[0])[0]
+    axes, lam = _refine(t, axes, lam, c, iterations, math.pi / H, src.lam_max)
+    return _final_lights(t, axes, lam, 0.0)
 
 
 # ---------------------------------------------------------------- final NNLS, culling, report
 
 def _fit_part(t: _Target, atoms: _Atoms, n: int, iterations: int, drop_power: float):
-    """Peel-off, refinement and final NNLS of n lobes on one map (§4.5 steps 3–5)."""
+    """Peel-off, refinement and final NNLS of n lobes on the fit grid (§4.5 steps 3–5)."""
     empty = np.zeros((0, 3))
-    axes, lam, c = _grow(t, atoms, empty, np.zeros(0), empty, n)
-    axes, lam = _refine(t, atoms, axes, lam, c, iterations)
+    grow = functools.partial(_grow, t, atoms)
+    axes, lam, c = grow(empty, np.zeros(0), empty, n)
+    axes, lam = _refine(t, axes, lam, c, iterations, float(atoms.widths[0]), LAMBDA_MAX, grow)
     return _final_lights(t, axes, lam, drop_power)
 
 
@@ -409,14 +498,14 @@ def _strongest_first(parts) -> SRBFLights:
     return SRBFLights(axes[order], lam[order], amp[order])
 
 
-def _report(t: _Target, lights: SRBFLights, n_requested, grid, seconds, cache_hit) -> FitReport:
-    """Solid-angle weighted rel. L2, log(1+L) RMSE, power ratio on the fit grid (§4.5 step 6)."""
-    F = lights.radiance(t.D)
+def _report(t: _Target, F, lights: SRBFLights, n_requested, grid, seconds) -> FitReport:
+    """Solid-angle weighted rel. L2, log(1+L) RMSE and power ratio of the fitted radiance F on the
+    fit grid (§4.5 step 6)."""
     rel = math.sqrt(t.energy(t.L - F) / t.energy(t.L))
     dlog = np.log1p(t.L) - np.log1p(np.maximum(F, 0.0))
     log_rmse = math.sqrt(t.energy(dlog) / (3.0 * t.w.sum()))
     ratio = float(lights.power().sum() / t.power.sum())
-    return FitReport(n_requested, len(lights), rel, log_rmse, ratio, seconds, cache_hit, grid)
+    return FitReport(n_requested, len(lights), rel, log_rmse, ratio, seconds, False, grid)
 
 
 # ---------------------------------------------------------------- public fit entry points
@@ -447,28 +536,29 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
 
     -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
     (fit_height, 2 fit_height); λmin is one fit-grid texel (π/fit_height ≈ 0.05 at 128x64).
-    Compact bright sources (suns, lamps) are peeled off first: the light above a level τ is fitted
-    with min(n // 4, 2 x sources) lobes, the rest of the map (sources clipped at τ) with the others.
-    Each part is fitted in linear radiance with its power preserved, so sources cannot pull the
-    sky's light into themselves.  len(lights) <= n_lights (negligible lobes dropped).
+    Compact bright sources (suns, lamps; at most n // 2) are peeled off first: each one's light
+    above a level τ gets one lobe fitted at full resolution; the rest of the map (sources clipped
+    at τ) gets the other lobes on the fit grid.  Every part is fitted in linear radiance with its
+    own power preserved, so an under-resolved source cannot pull the light of the sky or of other
+    sources into itself.  len(lights) <= n_lights: negligible lobes are dropped.
+    The report is computed on the fit grid, source lobes area-averaged from full resolution.
     """
     t0 = time.perf_counter()
     _check_settings(n_lights, fit_height, iterations, drop_fraction)
     env = _as_envmap(envmap)
-    grid = (fit_height, 2 * fit_height)
+    grid, n = (fit_height, 2 * fit_height), int(n_lights)
     t = _Target.of(env if env.shape == grid else env.downsample(*grid))
-    atoms, n = _atoms(grid), int(n_lights)
-    texels, n_sources, tau = _bright_sources(t, grid)
-    n_peak = min(n // 4, PEAK_LOBES_PER_SOURCE * n_sources)
-    drop_power = drop_fraction * float(t.power.sum())
-    if n_peak == 0:
-        parts = [_fit_part(t, atoms, n, iterations, drop_power)]
-    else:
-        base, peaks = _split(t, texels, tau)
-        parts = [_fit_part(peaks, atoms, n_peak, iterations, drop_power),
-                 _fit_part(base, atoms, n - n_peak, iterations, drop_power)]
-    lights = _strongest_first(parts)
-    return lights, _report(t, lights, n, grid, time.perf_counter() - t0, False)
+    groups, tau = _bright_sources(t, grid, n // 2)
+    sources = _full_res_sources(env, t, groups, tau, grid)
+    peaks = [_fit_source(src, env.shape[0], iterations) for src in sources]
+    base = _Target.with_radiance(t.D, t.w, np.maximum(
+        t.L - _window_to_grid(sources, [s.target.L for s in sources], env.shape, grid), 0.0))
+    rest = _fit_part(base, _atoms(grid), n - len(peaks), iterations,
+                     drop_fraction * float(t.power.sum()))
+    lights = _strongest_first(peaks + [rest])
+    F = rest.radiance(t.D) + _window_to_grid(
+        sources, [p.radiance(s.target.D) for p, s in zip(peaks, sources)], env.shape, grid)
+    return lights, _report(t, F, lights, n, grid, time.perf_counter() - t0)
 
 
 # ---------------------------------------------------------------- cache

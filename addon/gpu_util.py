@@ -1,0 +1,107 @@
+"""Small gpu-module helpers: background GPU context, shader compilation with Blender's log, read-back.
+
+PLATFORM.md §2: in background mode the gpu module needs one tiny Workbench render first; compile
+errors raise a bare exception while the log goes to stderr, so it is captured here.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+
+import numpy as np
+
+SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "shaders")
+
+
+class ShaderCompileError(RuntimeError):
+    """A GLSL shader failed to compile; ``log`` holds Blender's compiler output."""
+
+    def __init__(self, name, log):
+        super().__init__(f"shader {name!r} failed to compile:\n{log.strip() or '(no log was printed)'}")
+        self.log = log
+
+
+def ensure_gpu_context() -> None:
+    """Create the GPU context in background mode (a no-op where one exists)."""
+    import bpy
+    import gpu
+    try:
+        gpu.types.Buffer('FLOAT', 1)
+        return
+    except SystemError:
+        pass
+    scene = bpy.data.scenes.new("_hair_lookdev_gpu_init")
+    camera = bpy.data.objects.new("_hair_lookdev_gpu_init", bpy.data.cameras.new("_hair_lookdev_gpu_init"))
+    try:
+        scene.collection.objects.link(camera)
+        scene.camera = camera
+        scene.render.engine = 'BLENDER_WORKBENCH'
+        scene.render.resolution_x = scene.render.resolution_y = 8
+        scene.render.resolution_percentage = 100
+        with bpy.context.temp_override(scene=scene):
+            bpy.ops.render.render(scene=scene.name)
+    finally:
+        cam_data = camera.data
+        bpy.data.objects.remove(camera)
+        bpy.data.cameras.remove(cam_data)
+        bpy.data.scenes.remove(scene)
+
+
+def shader_source(*names: str) -> str:
+    """Concatenated GLSL files of shaders/, in order."""
+    parts = []
+    for name in names:
+        with open(os.path.join(SHADER_DIR, name), encoding="utf-8") as f:
+            parts.append(f"/* ---- {name} ---- */\n" + f.read())
+    return "\n".join(parts)
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Redirect the C-level stderr into a temporary file; yields a callable returning its text."""
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        text = []
+        try:
+            yield lambda: "".join(text)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text.append(tmp.read().decode("utf-8", "replace"))
+
+
+def compile_shader(name: str, info):
+    """gpu.shader.create_from_info with the compiler log attached to the error."""
+    import gpu
+    log = None
+    try:
+        with _captured_stderr() as log:
+            return gpu.shader.create_from_info(info)
+    except Exception as e:                      # Blender raises a bare Exception on compile errors
+        text = log() if log is not None else ""
+        lines = [line for line in text.splitlines() if "EGL" not in line]
+        raise ShaderCompileError(name, "\n".join(lines) or str(e)) from e
+
+
+def float_buffer(array):
+    """A gpu.types.Buffer over a C-contiguous float32 copy of ``array``."""
+    import gpu
+    a = np.ascontiguousarray(array, dtype=np.float32).ravel()
+    return gpu.types.Buffer('FLOAT', a.size, a)
+
+
+def rgba_texture(array):
+    """RGBA32F texture from an (H, W, 4) array, row 0 at the bottom (GL origin)."""
+    import gpu
+    h, w, _ = array.shape
+    return gpu.types.GPUTexture((w, h), format='RGBA32F', data=float_buffer(array))
+
+
+def read_rgba(framebuffer, width, height, slot=0):
+    """(H, W, 4) float32 of one colour slot, rows bottom-up (PLATFORM §2.5 stride fix)."""
+    buf = framebuffer.read_color(0, 0, width, height, 4, slot, 'FLOAT')
+    buf.dimensions = width * height * 4
+    return np.asarray(buf, dtype=np.float32).reshape(height, width, 4).copy()

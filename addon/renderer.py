@@ -1,0 +1,272 @@
+"""The one GPU hair renderer: viewport, batch renders and tests all go through ``HairRenderer``.
+
+Deferred layout (PLATFORM.md §8): a G-buffer pass rasterises camera-facing ribbons (tangent +
+coverage, major axis, direction to the viewer, per-strand absorption), then one full-screen pass
+evaluates the closed form of ``shaders/single_scattering.glsl`` once per covered pixel and writes the
+R, TT and TRT lobes to three float targets.  Parameters and lights live in one std140 uniform buffer,
+so a parameter edit is a buffer update and a redraw; geometry is uploaded once per groom change.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..precompute import tables as tables_mod
+from ..precompute.params import LOBES
+from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
+
+MAX_LIGHTS = 128
+LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
+GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma")
+UBO_STRUCT = f"""
+struct HairUBO {{
+  vec4 alpha_sm;
+  vec4 beta_eta;
+  vec4 sigma_a;
+  vec4 ecc_kg_wc_de;
+  vec4 dhm_df_db;
+  ivec4 counts;
+  vec4 light_axis_lam[{MAX_LIGHTS}];
+  vec4 light_amp[{MAX_LIGHTS}];
+}};
+"""
+UBO_FLOATS = 4 * (6 + 2 * MAX_LIGHTS)
+
+
+@dataclasses.dataclass
+class HairGeometry:
+    """Strands in world space: points (P, 3) with tangents, major axes, radii, per-point absorption
+    override (P, 4: rgb, weight 0 = use the global value) and curve offsets (C + 1,)."""
+    positions: np.ndarray
+    tangents: np.ndarray
+    normals: np.ndarray
+    radius: np.ndarray
+    sigma: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def n_curves(self):
+        return len(self.offsets) - 1
+
+
+@dataclasses.dataclass
+class Counters:
+    """What the renderer did: tests assert that a parameter edit only updates the uniform buffer."""
+    shader_compiles: int = 0
+    table_uploads: int = 0
+    batch_builds: int = 0
+    uniform_updates: int = 0
+    frames: int = 0
+
+
+def pack_uniforms(prm, lights, lobes=LOBES) -> np.ndarray:
+    """The std140 HairUBO as float32 (ints stored bit-exact in the counts row)."""
+    n = len(lights.lam)
+    if n > MAX_LIGHTS:
+        raise ValueError(f"{n} SRBF lights exceed the shader's {MAX_LIGHTS}: fit fewer lights")
+    u = np.zeros(UBO_FLOATS, np.float32)
+    u[0:4] = (prm.alpha_R, prm.alpha_TT, prm.alpha_TRT, prm.s_M)
+    u[4:8] = (prm.beta_R, prm.beta_TT, prm.beta_TRT, prm.eta)
+    u[8:11] = np.asarray(prm.sigma_a, np.float32).reshape(3)
+    u[12:16] = (prm.ecc, prm.k_G, prm.w_c, prm.d_eta_star)
+    u[16:20] = (prm.dh_M, prm.d_f, prm.d_b, 0.0)
+    u[20:24].view(np.int32)[:] = (n, sum(LOBE_BITS[t] for t in lobes), 0, 0)
+    base = 24
+    axis_lam = u[base:base + 4 * MAX_LIGHTS].reshape(MAX_LIGHTS, 4)
+    axis_lam[:n, :3] = lights.axes
+    axis_lam[:n, 3] = lights.lam
+    amp = u[base + 4 * MAX_LIGHTS:].reshape(MAX_LIGHTS, 4)
+    amp[:n, :3] = lights.amp
+    return u
+
+
+def _glsl_float(x: float) -> str:
+    s = repr(float(x))
+    return s if ("." in s or "e" in s) else s + ".0"
+
+
+def table_axis_defines() -> str:
+    """#defines of every table axis (lo, hi, n) from precompute.tables.LAYOUT, for shaders/tables.glsl."""
+    lines = []
+    for name, (x, y, _) in tables_mod.LAYOUT.items():
+        for tag, axis in (("X", x), ("Y", y)):
+            lines.append(f"#define TABLE_AXES_{name}_{tag} vec3({_glsl_float(axis.lo)}, "
+                         f"{_glsl_float(axis.hi)}, {_glsl_float(axis.n)})")
+    return "\n".join(lines) + "\n"
+
+
+def _ribbon_indices(offsets: np.ndarray) -> np.ndarray:
+    """Two triangles per segment of each curve, over two ribbon vertices per point."""
+    starts, ends = offsets[:-1], offsets[1:]
+    counts = np.maximum(ends - starts - 1, 0)
+    seg = np.repeat(starts, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
+    a, b = 2 * seg, 2 * seg + 2
+    return np.stack([a, a + 1, b, a + 1, b + 1, b], -1).reshape(-1, 3).astype(np.int32)
+
+
+class HairRenderer:
+    """Offscreen deferred hair renderer (background or viewport GPU context)."""
+
+    def __init__(self, tabs=None):
+        ensure_gpu_context()
+        self.counters = Counters()
+        self._tables = tabs if tabs is not None else tables_mod.load_or_bake()[0]
+        self._gbuffer_shader = self._compile_gbuffer()
+        self._shade_shader = self._compile_shading()
+        self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
+        self.counters.table_uploads += 1
+        self._ubo = None
+        self._batch = None
+        self._targets = {}
+        import gpu
+        from gpu_extras.batch import batch_for_shader
+        self._fullscreen = batch_for_shader(self._shade_shader, 'TRIS',
+                                            {"a_corner": [(-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0)]})
+        self._gpu = gpu
+
+    # ---------------------------------------------------------------- shaders
+
+    def _compile_gbuffer(self):
+        import gpu
+        info = gpu.types.GPUShaderCreateInfo()
+        info.push_constant('MAT4', "u_view_proj")
+        info.push_constant('VEC4', "u_eye")
+        info.push_constant('VEC4', "u_pixel")
+        for slot, (kind, name) in enumerate((('VEC3', "a_pos"), ('VEC3', "a_tan"), ('VEC3', "a_nrm"),
+                                             ('FLOAT', "a_side"), ('FLOAT', "a_radius"),
+                                             ('VEC4', "a_sigma"))):
+            info.vertex_in(slot, kind, name)
+        io = gpu.types.GPUStageInterfaceInfo("hair_gbuffer_io")
+        for kind, name in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
+                           ('VEC4', "v_sigma")):
+            io.smooth(kind, name)
+        info.vertex_out(io)
+        for slot, name in enumerate(("o_tangent", "o_normal", "o_view", "o_sigma")):
+            info.fragment_out(slot, 'VEC4', name)
+        info.vertex_source(shader_source("gbuffer_vert.glsl"))
+        info.fragment_source(shader_source("gbuffer_frag.glsl"))
+        self.counters.shader_compiles += 1
+        return compile_shader("hair G-buffer", info)
+
+    def _compile_shading(self):
+        import gpu
+        info = gpu.types.GPUShaderCreateInfo()
+        info.typedef_source(UBO_STRUCT)
+        info.uniform_buf(0, "HairUBO", "hair")
+        for slot, name in enumerate(list(tables_mod.LAYOUT) + list(GBUFFER)):
+            info.sampler(slot, 'FLOAT_2D', name if name.startswith("gb_") else "tex_" + name)
+        info.vertex_in(0, 'VEC2', "a_corner")
+        for slot, name in enumerate(("o_r", "o_tt", "o_trt")):
+            info.fragment_out(slot, 'VEC4', name)
+        info.vertex_source(shader_source("fullscreen_vert.glsl"))
+        info.fragment_source(table_axis_defines() + shader_source(
+            "gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl", "shade_frag.glsl"))
+        self.counters.shader_compiles += 1
+        return compile_shader("hair closed-form shading", info)
+
+    # ---------------------------------------------------------------- state updates
+
+    def set_lighting(self, prm, lights, lobes=LOBES) -> None:
+        """Hair parameters and SRBF lights: one uniform-buffer update, nothing else."""
+        data = pack_uniforms(prm.validate(), lights, lobes)
+        if self._ubo is None:
+            self._ubo = self._gpu.types.GPUUniformBuf(data)
+        else:
+            self._ubo.update(data)
+        self.counters.uniform_updates += 1
+
+    def set_geometry(self, geom: HairGeometry) -> None:
+        """Upload a groom: two ribbon vertices per point, two triangles per segment."""
+        gpu = self._gpu
+        n = len(geom.positions)
+        fmt = gpu.types.GPUVertFormat()
+        for name, length in (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1),
+                             ("a_sigma", 4)):
+            fmt.attr_add(id=name, comp_type='F32', len=length, fetch_mode='FLOAT')
+        vbo = gpu.types.GPUVertBuf(fmt, 2 * n)
+
+        def doubled(a):
+            return np.repeat(np.ascontiguousarray(a, np.float32), 2, axis=0)
+
+        vbo.attr_fill("a_pos", doubled(geom.positions))
+        vbo.attr_fill("a_tan", doubled(geom.tangents))
+        vbo.attr_fill("a_nrm", doubled(geom.normals))
+        vbo.attr_fill("a_side", np.tile(np.array([-1.0, 1.0], np.float32), n))
+        vbo.attr_fill("a_radius", doubled(geom.radius))
+        vbo.attr_fill("a_sigma", doubled(geom.sigma))
+        tris = _ribbon_indices(np.asarray(geom.offsets, np.int64))
+        self._batch = None if len(tris) == 0 else gpu.types.GPUBatch(
+            type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
+        self.counters.batch_builds += 1
+
+    # ---------------------------------------------------------------- passes
+
+    def _target(self, key, width, height, n_colour, depth):
+        k = (key, width, height)
+        if k not in self._targets:
+            gpu = self._gpu
+            colours = tuple(gpu.types.GPUTexture((width, height), format='RGBA32F') for _ in range(n_colour))
+            depth_tex = gpu.types.GPUTexture((width, height), format='DEPTH_COMPONENT32F') if depth else None
+            fb = gpu.types.GPUFrameBuffer(depth_slot=depth_tex, color_slots=colours)
+            self._targets[k] = (fb, colours)
+        return self._targets[k]
+
+    def _shade(self, gbuffer, width, height):
+        """Full-screen closed-form pass over G-buffer textures -> {lobe: (H, W, 4)} rows top-down."""
+        if self._ubo is None:
+            raise RuntimeError("set_lighting() must be called before rendering")
+        gpu = self._gpu
+        fb, _ = self._target("shade", width, height, 3, False)
+        with fb.bind():
+            gpu.state.viewport_set(0, 0, width, height)
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            gpu.state.depth_test_set('NONE')
+            gpu.state.blend_set('NONE')
+            shader = self._shade_shader
+            shader.bind()
+            shader.uniform_block("hair", self._ubo)
+            for name, tex in self._textures.items():
+                shader.uniform_sampler("tex_" + name, tex)
+            for name, tex in zip(GBUFFER, gbuffer):
+                shader.uniform_sampler(name, tex)
+            self._fullscreen.draw(shader)
+            images = {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(LOBES)}
+        self.counters.frames += 1
+        return images
+
+    def render(self, view_proj, eye, width, height, pixel_factor):
+        """Render the groom: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
+        (direction towards the camera, 0) for orthographic views, pixel_factor = 1 / (P[1][1] H).
+        Returns {'R', 'TT', 'TRT': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
+        gpu = self._gpu
+        fb, gbuffer = self._target("gbuffer", width, height, 4, True)
+        with fb.bind():
+            gpu.state.viewport_set(0, 0, width, height)
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            if self._batch is not None:
+                gpu.state.depth_test_set('LESS_EQUAL')
+                gpu.state.depth_mask_set(True)
+                gpu.state.blend_set('NONE')
+                shader = self._gbuffer_shader
+                shader.bind()
+                shader.uniform_float("u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
+                shader.uniform_float("u_eye", [float(x) for x in eye])
+                shader.uniform_float("u_pixel", [float(pixel_factor), 0.0, 0.0, 0.0])
+                self._batch.draw(shader)
+                gpu.state.depth_test_set('NONE')
+        return self._shade(gbuffer, width, height)
+
+    def shade_gbuffer(self, tangent, normal, view, sigma=None):
+        """Run the shading pass on a G-buffer given as (H, W, 3|4) arrays (rows top-down): tangent
+        (xyz + coverage), major axis, direction to the viewer, absorption override.  For tests."""
+        h, w = tangent.shape[:2]
+
+        def rgba(a, fill):
+            out = np.full((h, w, 4), fill, np.float32)
+            out[..., :a.shape[-1]] = a
+            return rgba_texture(out[::-1])
+
+        sigma = np.zeros((h, w, 4), np.float32) if sigma is None else sigma
+        textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0))
+        return self._shade(textures, w, h)

@@ -1,0 +1,17 @@
+/* G-buffer pass: camera-facing ribbons of real hair width, at least one pixel wide with the
+ * coverage radius / half_width kept for strands thinner than a pixel. */
+void main()
+{
+  vec3 to_eye = (u_eye.w > 0.5) ? u_eye.xyz - a_pos : u_eye.xyz;
+  vec3 side = cross(a_tan, to_eye);
+  float len_side = length(side);
+  side = (len_side > 1.0e-12) ? side / len_side : vec3(0.0);
+  vec4 clip_centre = u_view_proj * vec4(a_pos, 1.0);
+  float half_width = max(a_radius, u_pixel.x * abs(clip_centre.w));
+  v_coverage = a_radius / max(half_width, 1.0e-30);
+  v_tan = a_tan;
+  v_nrm = a_nrm;
+  v_pos = a_pos;
+  v_sigma = a_sigma;
+  gl_Position = u_view_proj * vec4(a_pos + side * (a_side * half_width), 1.0);
+}

@@ -1,0 +1,231 @@
+/* Closed-form single scattering of R, TT and TRT under SRBF lights (mirrors precompute/closed_form.py,
+ * ALGORITHM.md §5).  Lobe index: 0 = R, 1 = TT, 2 = TRT. */
+
+#define SQRT_2PI 2.50662827463100
+#define LOG_B_MIN -9.21034037197618
+#define WIDE_SRBF 0.5
+#define RATIO_MAX 4.0
+#define MAX_SEGMENTS 8
+
+struct HairParams {
+  vec3 alpha;   /* R, TT, TRT shifts */
+  vec3 beta;    /* R, TT, TRT widths */
+  vec3 sigma_a; /* per unit radius, RGB */
+  float eta;
+  float ecc;
+  float k_G;
+  float w_c;
+  float d_eta_star;
+  float dh_M;
+  float s_M;
+};
+
+/* §1.1, §4.3: (theta, phi) of w in the frame (u, v, u x v); atan(0, 0) -> 0 as numpy's arctan2 */
+vec2 hair_frame(vec3 w, vec3 u, vec3 v)
+{
+  float y = dot(w, cross(u, v));
+  float x = dot(w, v);
+  return vec2(safe_asin(clamp(dot(w, u), -1.0, 1.0)), atan(y, (x == 0.0 && y == 0.0) ? 1.0 : x));
+}
+
+/* §5.4 step 1: M_t times the SRBF's theta Gaussian -> (log b, mu3, lam3, wide) */
+vec4 longitudinal_product(float alpha, float beta, float theta_o, float theta_j, float lam_j)
+{
+  float centre = 2.0 * alpha - theta_o;
+  float var_m = 8.0 * beta * beta;
+  float var_j = lam_j * lam_j;
+  if (lam_j > WIDE_SRBF) {
+    return vec4(0.0, centre, sqrt(var_m), 1.0);
+  }
+  float d = centre - theta_j;
+  return vec4(-d * d / (var_m + var_j), (centre * var_j + var_m * theta_j) / (var_m + var_j),
+              sqrt(var_m * var_j / (var_m + var_j)), 0.0);
+}
+
+/* §5.4 step 2: window [x_a, x_b] clipped to [-pi/2, pi/2] and the segment count n in {2, 4, 8} */
+vec3 quadrature_window(float mu3, float lam3)
+{
+  float lo = mu3 - 3.0 * lam3;
+  float hi = mu3 + 3.0 * lam3;
+  bool clipped = (lo < -HALF_PI) || (hi > HALF_PI);
+  float n = (lam3 < 0.05) ? 2.0 : (((lam3 >= 0.3) || clipped) ? 8.0 : 4.0);
+  return vec3(max(lo, -HALF_PI), min(hi, HALF_PI), n);
+}
+
+/* §4.2: sharpness 2 / lam'^2 of the SRBF's azimuthal factor */
+float srbf_azimuthal_kappa(float lam_j, float cos_theta_i, float cos_theta_j)
+{
+  return 2.0 * max(cos_theta_i, COS_MIN) * max(cos_theta_j, COS_MIN) / (lam_j * lam_j);
+}
+
+/* §5.3: int a g^c(phi_i; phi_o - mu, kappa) g^c(phi_i; phi_j, kappa') dphi_i */
+float circular_lobe_against_srbf(float a, float mu, float kappa, float phi_o, float phi_j, float kappa_p)
+{
+  vec3 prod = circ_product(phi_o - mu, kappa, phi_j, kappa_p);
+  return a * exp(prod.x) * circ_integral_kappa(prod.z);
+}
+
+/* §2.5: sigma' = sigma_a / cos(theta_t) */
+vec3 absorption_exponent(vec3 sigma_a, float eta, float theta_d)
+{
+  float s = sin(theta_d) / eta;
+  return sigma_a / max(sqrt(max(1.0 - s * s, 0.0)), COS_MIN);
+}
+
+/* §5.2: E_t / e^{-2 p sigma'} from the H series */
+vec3 series_energy(vec3 H, float p, vec3 sigma_p, float eta_p)
+{
+  float e2 = eta_p * eta_p;
+  return H.x + p * sigma_p / e2 * H.y + (p * p * sigma_p * sigma_p + 0.5 * p * sigma_p) / (2.0 * e2 * e2) * H.z;
+}
+
+/* §2.6: F0 = F(eta', eta'', 0) */
+float fresnel_normal(float eta_p, float eta_pp)
+{
+  float a = (eta_p - 1.0) / (eta_p + 1.0);
+  float b = (eta_pp - 1.0) / (eta_pp + 1.0);
+  return 0.5 * (a * a + b * b);
+}
+
+/* §5.3 TT: one circular Gaussian at pi, analytic peak, energy-exact width, per channel */
+vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
+{
+  vec2 b = bravais(prm.eta, theta_d);
+  vec3 sigma_p = absorption_exponent(prm.sigma_a, prm.eta, theta_d);
+  vec3 energy = max(series_energy(h_tt(prm.eta, abs(theta_d)), 1.0, sigma_p, b.x), vec3(0.0));
+  float f0 = fresnel_normal(b.x, b.y);
+  float peak = (1.0 - f0) * (1.0 - f0) / (4.0 * (1.0 - 1.0 / b.x));
+  vec3 atten = exp(-2.0 * sigma_p);
+  vec3 out_v;
+  for (int c = 0; c < 3; c++) {
+    vec2 lobe = width_from_energy(peak, energy[c]);
+    out_v[c] = circular_lobe_against_srbf(lobe.x * atten[c], PI, lobe.y, phi_o, phi_j, kappa_p);
+  }
+  return out_v;
+}
+
+/* §5.2-5.3 TRT: the six signed circular Gaussians of the notched lobe against the SRBF, clamped >= 0 */
+vec3 trt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p, float eta_s)
+{
+  float eta_p = bravais(eta_s, theta_d).x;
+  vec3 sigma_p = absorption_exponent(prm.sigma_a, eta_s, theta_d);
+  vec4 H = h_trt(eta_s, abs(theta_d));
+  vec3 energy = exp(-4.0 * sigma_p) * series_energy(H.xyz, 2.0, sigma_p, eta_p);
+  float kappa_m = 2.0 / (H.w * H.w);
+  vec3 a_m = max(energy, vec3(0.0)) / circ_integral_kappa(kappa_m);
+  vec4 cst = caustic(eta_p, prm.w_c, prm.dh_M, prm.d_eta_star);
+  float phi_c = cst.y;
+  float t = cst.w;
+  float kappa_n = 1.0 / (prm.w_c * prm.w_c);
+  vec3 one = circ_product(0.0, kappa_m, phi_c, kappa_n);
+  float m = kappa_m + 2.0 * kappa_n * cos(phi_c);
+  float kappa_4 = abs(m);
+  float ell_4 = kappa_4 - kappa_m - 2.0 * kappa_n;
+  float mu_4 = (m >= 0.0) ? 0.0 : PI;
+  vec3 glint = (t * prm.k_G * cst.z / (SQRT_2PI * prm.w_c)) * attenuation_trt(cst.x, eta_s, theta_d, prm.sigma_a);
+  vec3 notch1 = -t * a_m * exp(one.x);
+  vec3 notch2 = t * t * a_m * exp(ell_4);
+  float g1 = circular_lobe_against_srbf(1.0, 0.0, kappa_m, phi_o, phi_j, kappa_p);
+  float g2 = circular_lobe_against_srbf(1.0, one.y, one.z, phi_o, phi_j, kappa_p);
+  float g3 = circular_lobe_against_srbf(1.0, -one.y, one.z, phi_o, phi_j, kappa_p);
+  float g4 = circular_lobe_against_srbf(1.0, mu_4, kappa_4, phi_o, phi_j, kappa_p);
+  float g5 = circular_lobe_against_srbf(1.0, phi_c, kappa_n, phi_o, phi_j, kappa_p);
+  float g6 = circular_lobe_against_srbf(1.0, -phi_c, kappa_n, phi_o, phi_j, kappa_p);
+  return max(a_m * g1 + notch1 * g2 + notch1 * g3 + notch2 * g4 + glint * g5 + glint * g6, vec3(0.0));
+}
+
+/* §5.3 R: max(0, I(lam') sum_k r_k C^_k(lam', Delta)) */
+vec3 r_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
+{
+  float lam_p = sqrt(2.0 / kappa_p);
+  float delta = abs(wrap(phi_o - phi_j));
+  vec4 r0, r1, c0, c1;
+  r_k(prm.eta, abs(theta_d), r0, r1);
+  c_hat(lam_p, delta, c0, c1);
+  float s = dot(r0, c0) + dot(r1.xyz, c1.xyz);
+  return vec3(max(circ_integral_kappa(kappa_p) * s, 0.0));
+}
+
+/* §5.4 step 1: factor making the quadrature integrate the exact g^c(theta_i; theta_j, lam_j) */
+float srbf_theta_correction(float x, float theta_j, float lam_j, bool wide)
+{
+  float d = x - theta_j;
+  float s = 2.0 * sin(0.5 * d);
+  float circ = -s * s / (lam_j * lam_j);
+  return exp(wide ? circ : circ + d * d / (lam_j * lam_j));
+}
+
+/* §5.4 step 3: f_t(x) = N_t(x) cos^2 x / cos^2 theta_d, times the SRBF theta correction */
+vec3 lobe_integrand(int lobe, HairParams prm, float x, float theta_o, float theta_j, float phi_o,
+                    float phi_j, float lam_j, float eta_s, bool wide)
+{
+  float theta_d = 0.5 * (theta_o - x);
+  float kappa_p = srbf_azimuthal_kappa(lam_j, cos(x), cos(theta_j));
+  vec3 inner;
+  if (lobe == 0) {
+    inner = r_inner(prm, theta_d, phi_o, phi_j, kappa_p);
+  }
+  else if (lobe == 1) {
+    inner = tt_inner(prm, theta_d, phi_o, phi_j, kappa_p);
+  }
+  else {
+    inner = trt_inner(prm, theta_d, phi_o, phi_j, kappa_p, eta_s);
+  }
+  float cd = max(cos(theta_d), COS_MIN);
+  float ratio = min(cos(x) * cos(x) / (cd * cd), RATIO_MAX);
+  return inner * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
+}
+
+/* §5.4 steps 2-5: S_{j,t} of one lobe under one unit-amplitude SRBF */
+vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j,
+                     float lam_j)
+{
+  float alpha = prm.alpha[lobe];
+  float beta = prm.beta[lobe];
+  vec4 lp = longitudinal_product(alpha, beta, theta_o, theta_j, lam_j);
+  vec3 win = quadrature_window(lp.y, lp.z);
+  if (lp.x < LOG_B_MIN || !(win.y > win.x)) {
+    return vec3(0.0);
+  }
+  float eta_s = eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o));
+  int n = int(win.z);
+  int stride = MAX_SEGMENTS / n;
+  bool wide = lp.w > 0.5;
+  float x0 = win.x;
+  vec3 f0 = lobe_integrand(lobe, prm, x0, theta_o, theta_j, phi_o, phi_j, lam_j, eta_s, wide);
+  vec3 integral = vec3(0.0);
+  for (int k = 1; k <= n; k++) {
+    float x1 = win.x + (win.y - win.x) * (float(k * stride) / 8.0);
+    vec3 f1 = lobe_integrand(lobe, prm, x1, theta_o, theta_j, phi_o, phi_j, lam_j, eta_s, wide);
+    integral += linear_segment(x0, x1, f0, f1, lp.y, lp.z);
+    x0 = x1;
+    f0 = f1;
+  }
+  return prm.s_M * exp(lp.x) / (SQRT_2PI * beta) * integral;
+}
+
+/* §5.1: L_ss per lobe, summed over the SRBF lights of the uniform buffer (V_j = 1) */
+void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, out vec3 r, out vec3 tt, out vec3 trt)
+{
+  vec2 o = hair_frame(wo, u, v);
+  r = vec3(0.0);
+  tt = vec3(0.0);
+  trt = vec3(0.0);
+  for (int j = 0; j < hair.counts.x; j++) {
+    vec3 amp = hair.light_amp[j].rgb;
+    if (!any(greaterThan(amp, vec3(0.0)))) {
+      continue;
+    }
+    vec4 axis_lam = hair.light_axis_lam[j];
+    vec2 l = hair_frame(axis_lam.xyz, u, v);
+    if ((hair.counts.y & 1) != 0) {
+      r += amp * shade_lobe_srbf(0, prm, o.x, o.y, l.x, l.y, axis_lam.w);
+    }
+    if ((hair.counts.y & 2) != 0) {
+      tt += amp * shade_lobe_srbf(1, prm, o.x, o.y, l.x, l.y, axis_lam.w);
+    }
+    if ((hair.counts.y & 4) != 0) {
+      trt += amp * shade_lobe_srbf(2, prm, o.x, o.y, l.x, l.y, axis_lam.w);
+    }
+  }
+}
