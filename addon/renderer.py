@@ -18,7 +18,8 @@ from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_textur
 
 MAX_LIGHTS = 128
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
-GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma")
+GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_coverage")
+OPAQUE_TAU = 80.0                   # optical depth of a fully covered pixel: 1 - exp(-80) = 1 in float32
 UBO_STRUCT = f"""
 struct HairUBO {{
   vec4 alpha_sm;
@@ -105,6 +106,14 @@ def _ribbon_indices(offsets: np.ndarray) -> np.ndarray:
     return np.stack([a, a + 1, b, a + 1, b + 1, b], -1).reshape(-1, 3).astype(np.int32)
 
 
+def beauty(images):
+    """R + TT + TRT with the common alpha: (H, W, 4) premultiplied."""
+    out = images["R"].copy()
+    for t in ("TT", "TRT"):
+        out[..., :3] += images[t][..., :3]
+    return out
+
+
 class HairRenderer:
     """Offscreen deferred hair renderer (background or viewport GPU context)."""
 
@@ -112,7 +121,11 @@ class HairRenderer:
         ensure_gpu_context()
         self.counters = Counters()
         self._tables = tabs if tabs is not None else tables_mod.load_or_bake()[0]
-        self._gbuffer_shader = self._compile_gbuffer()
+        self._gbuffer_shader = self._compile_ribbons("hair G-buffer", "gbuffer_frag.glsl",
+                                                     ("o_tangent", "o_normal", "o_view", "o_sigma"))
+        self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))
+        self._occluder_shader = self._compile_occluder()
+        self._occluders = None
         self._shade_shader = self._compile_shading()
         self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
         self.counters.table_uploads += 1
@@ -127,27 +140,39 @@ class HairRenderer:
 
     # ---------------------------------------------------------------- shaders
 
-    def _compile_gbuffer(self):
+    def _compile_ribbons(self, name, fragment, outputs):
+        """A shader over the strand ribbons (shaders/gbuffer_vert.glsl) with the given fragment stage."""
         import gpu
         info = gpu.types.GPUShaderCreateInfo()
         info.push_constant('MAT4', "u_view_proj")
         info.push_constant('VEC4', "u_eye")
         info.push_constant('VEC4', "u_pixel")
-        for slot, (kind, name) in enumerate((('VEC3', "a_pos"), ('VEC3', "a_tan"), ('VEC3', "a_nrm"),
+        for slot, (kind, attr) in enumerate((('VEC3', "a_pos"), ('VEC3', "a_tan"), ('VEC3', "a_nrm"),
                                              ('FLOAT', "a_side"), ('FLOAT', "a_radius"),
                                              ('VEC4', "a_sigma"))):
-            info.vertex_in(slot, kind, name)
-        io = gpu.types.GPUStageInterfaceInfo("hair_gbuffer_io")
-        for kind, name in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
-                           ('VEC4', "v_sigma")):
-            io.smooth(kind, name)
+            info.vertex_in(slot, kind, attr)
+        io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io")
+        for kind, var in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
+                          ('VEC4', "v_sigma")):
+            io.smooth(kind, var)
         info.vertex_out(io)
-        for slot, name in enumerate(("o_tangent", "o_normal", "o_view", "o_sigma")):
-            info.fragment_out(slot, 'VEC4', name)
+        for slot, out in enumerate(outputs):
+            info.fragment_out(slot, 'VEC4', out)
         info.vertex_source(shader_source("gbuffer_vert.glsl"))
-        info.fragment_source(shader_source("gbuffer_frag.glsl"))
+        info.fragment_source(shader_source(fragment))
         self.counters.shader_compiles += 1
-        return compile_shader("hair G-buffer", info)
+        return compile_shader(name, info)
+
+    def _compile_occluder(self):
+        import gpu
+        info = gpu.types.GPUShaderCreateInfo()
+        info.push_constant('MAT4', "u_view_proj")
+        info.vertex_in(0, 'VEC3', "a_pos")
+        info.fragment_out(0, 'VEC4', "o_tau")
+        info.vertex_source(shader_source("occluder_vert.glsl"))
+        info.fragment_source(shader_source("occluder_frag.glsl"))
+        self.counters.shader_compiles += 1
+        return compile_shader("occluder", info)
 
     def _compile_shading(self):
         import gpu
@@ -200,17 +225,27 @@ class HairRenderer:
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
         self.counters.batch_builds += 1
 
+    def set_occluders(self, triangles) -> None:
+        """Opaque meshes that hide hair (world-space triangles (T, 3, 3)); they render as holdouts."""
+        from gpu_extras.batch import batch_for_shader
+        tri = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3)
+        self._occluders = None if len(tri) == 0 else batch_for_shader(self._occluder_shader, 'TRIS',
+                                                                     {"a_pos": tri})
+
     # ---------------------------------------------------------------- passes
 
-    def _target(self, key, width, height, n_colour, depth):
+    def _target(self, key, width, height, n_colour, depth, shared_depth=None):
+        """(framebuffer, colour textures) cached per size; depth=True makes a depth texture, or
+        shared_depth attaches an existing one."""
         k = (key, width, height)
         if k not in self._targets:
             gpu = self._gpu
             colours = tuple(gpu.types.GPUTexture((width, height), format='RGBA32F') for _ in range(n_colour))
-            depth_tex = gpu.types.GPUTexture((width, height), format='DEPTH_COMPONENT32F') if depth else None
+            depth_tex = shared_depth if shared_depth is not None else (
+                gpu.types.GPUTexture((width, height), format='DEPTH_COMPONENT32F') if depth else None)
             fb = gpu.types.GPUFrameBuffer(depth_slot=depth_tex, color_slots=colours)
-            self._targets[k] = (fb, colours)
-        return self._targets[k]
+            self._targets[k] = (fb, colours, depth_tex)
+        return self._targets[k][:2]
 
     def _shade(self, gbuffer, width, height):
         """Full-screen closed-form pass over G-buffer textures -> {lobe: (H, W, 4)} rows top-down."""
@@ -235,31 +270,56 @@ class HairRenderer:
         self.counters.frames += 1
         return images
 
+    def _draw_ribbons(self, shader, view_proj, eye, pixel_factor):
+        shader.bind()
+        shader.uniform_float("u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
+        shader.uniform_float("u_eye", [float(x) for x in eye])
+        shader.uniform_float("u_pixel", [float(pixel_factor), 0.0, 0.0, 0.0])
+        self._batch.draw(shader)
+
     def render(self, view_proj, eye, width, height, pixel_factor):
         """Render the groom: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
         (direction towards the camera, 0) for orthographic views, pixel_factor = 1 / (P[1][1] H).
         Returns {'R', 'TT', 'TRT': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
         gpu = self._gpu
         fb, gbuffer = self._target("gbuffer", width, height, 4, True)
+        depth = self._targets[("gbuffer", width, height)][2]
+        cov_fb, (coverage,) = self._target("coverage", width, height, 1, False, depth)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            if self._batch is not None:
+        with cov_fb.bind():
+            gpu.state.viewport_set(0, 0, width, height)
+            cov_fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            if self._occluders is not None:     # occluder depth and holdout mark
                 gpu.state.depth_test_set('LESS_EQUAL')
                 gpu.state.depth_mask_set(True)
                 gpu.state.blend_set('NONE')
-                shader = self._gbuffer_shader
-                shader.bind()
-                shader.uniform_float("u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
-                shader.uniform_float("u_eye", [float(x) for x in eye])
-                shader.uniform_float("u_pixel", [float(pixel_factor), 0.0, 0.0, 0.0])
-                self._batch.draw(shader)
-                gpu.state.depth_test_set('NONE')
-        return self._shade(gbuffer, width, height)
+                self._occluder_shader.bind()
+                self._occluder_shader.uniform_float(
+                    "u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
+                self._occluders.draw(self._occluder_shader)
+        if self._batch is not None:
+            with cov_fb.bind():                 # summed optical depth of every strand before the occluders
+                gpu.state.viewport_set(0, 0, width, height)
+                gpu.state.depth_test_set('LESS_EQUAL')
+                gpu.state.depth_mask_set(False)
+                gpu.state.blend_set('ADDITIVE_PREMULT')
+                self._draw_ribbons(self._coverage_shader, view_proj, eye, pixel_factor)
+            with fb.bind():                     # nearest strand per pixel
+                gpu.state.viewport_set(0, 0, width, height)
+                gpu.state.depth_test_set('LESS_EQUAL')
+                gpu.state.depth_mask_set(True)
+                gpu.state.blend_set('NONE')
+                self._draw_ribbons(self._gbuffer_shader, view_proj, eye, pixel_factor)
+        gpu.state.depth_test_set('NONE')
+        gpu.state.depth_mask_set(False)
+        return self._shade(tuple(gbuffer) + (coverage,), width, height)
 
     def shade_gbuffer(self, tangent, normal, view, sigma=None):
         """Run the shading pass on a G-buffer given as (H, W, 3|4) arrays (rows top-down): tangent
-        (xyz + coverage), major axis, direction to the viewer, absorption override.  For tests."""
+        (xyz, w = 1 for hair, default 1), major axis, direction to the viewer, absorption override
+        (rgb, weight); every pixel fully covered.  The shader-vs-numpy tests drive it."""
         h, w = tangent.shape[:2]
 
         def rgba(a, fill):
@@ -268,5 +328,6 @@ class HairRenderer:
             return rgba_texture(out[::-1])
 
         sigma = np.zeros((h, w, 4), np.float32) if sigma is None else sigma
-        textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0))
+        textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0),
+                    rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
         return self._shade(textures, w, h)

@@ -35,7 +35,7 @@ MAX_LEVEL = 4             # at most 2^4 times the level-0 resolution
 ZERO_FLOOR = 1e-10        # results below this fraction of ∫G count as zero in the convergence test
 LIGHT_CHUNK = 1 << 17     # shading points x lights per scattering call in directional_reference
 METHODS = ("h", "phi")
-KINK_GRADING = 0.2 * np.array([0.0, -1.0, 1.0, -0.25, 0.25, -1 / 16, 1 / 16, -1 / 64, 1 / 64])  # geometric panels
+KINK_GRADING = np.array([0.0])   # geometric panels at kinks
 F_MIN = 1e-20             # h-integrand nodes whose SRBF factor is below this are skipped
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import cache as _cache
 from .envmap import (REC709_LUMA, EnvMap, direction_to_uv, resample_columns, resample_rows,
-                     texel_solid_angles, uv_to_direction)
+                     texel_solid_angles)
 
 FIT_VERSION = 1
 LAMBDA_MAX = 1.5
@@ -28,6 +28,8 @@ N_WIDTH_CANDIDATES = 10
 POWER_PENALTY = 1e4
 PEAK_FACTOR = 30.0           # bright-source texels: luminance > 30 x the map's mean luminance
 PEAK_MIN_POWER = 0.03        # a bright source carries >= 3 % of the power above that level
+SOURCE_LOBES_EVERY = 1000      # each source gets one lobe per 16 requested (at least one)
+SUBSAMPLES = 2               # source texels are box-filtered with 2 x 2 sub-samples
 SOURCE_MARGIN = 3.0          # full-resolution source windows reach 3 fit-grid texels beyond it
 RESEED_EVERY = 25
 AXIS_STEP = 0.5              # initial Adam step of the axes, in fit-grid texels
@@ -167,12 +169,14 @@ def nnls_rgb(A, b, x0=None):
 
 @dataclasses.dataclass(frozen=True)
 class _Target:
-    """Fit-grid texels: directions D (P, 3), solid angles w (P,), radiance L (P, 3), float64."""
+    """Texels to fit: radiance L (P, 3) and solid angles w (P,), float64, and the directions D
+    (P * ss, 3) of ss equal-area sub-samples per texel (ss = 1: the texel centres).  A lobe's
+    value in a texel is the mean over its sub-samples: the box filter of the texel."""
     D: np.ndarray
     w: np.ndarray
     L: np.ndarray
-
-    power: np.ndarray                 # ∫L dω per channel on the fit grid, (3,)
+    ss: int
+    power: np.ndarray                 # ∫L dω per channel, (3,)
 
     @classmethod
     def of(cls, env: EnvMap):
@@ -181,7 +185,11 @@ class _Target:
 
     @classmethod
     def with_radiance(cls, D, w, L):
-        return cls(D, w, L, w @ L)
+        return cls(D, w, L, len(D) // len(w), w @ L)
+
+    def centre(self, p):
+        """Direction of texel p (mean of its sub-samples)."""
+        return _unit(self.D[p * self.ss:(p + 1) * self.ss].sum(axis=0))
 
     def energy(self, R):
         """Σ_p Δω_p Σ_ch R²  (§4.5 step 2)."""
@@ -193,10 +201,13 @@ class _Target:
 LOG_FLOOR = 200.0
 
 
-def _design(D, axes, lam):
-    """G (N, P) and |d - ξ|² (N, P) for unit vectors, |d - ξ|² = 2 - 2 d·ξ in float64 (§4.1)."""
-    dist2 = np.maximum(2.0 - 2.0 * (axes @ D.T), 0.0)
-    return _floored_exp(dist2 / (lam * lam)[:, None]), dist2
+def _design(t: _Target, axes, lam):
+    """(Ḡ (N, P) texel means, G (N, P*ss) and |d - ξ|² (N, P*ss) at the sub-samples), with
+    |d - ξ|² = 2 - 2 d·ξ for unit vectors in float64 (§4.1)."""
+    dist2 = np.maximum(2.0 - 2.0 * (axes @ t.D.T), 0.0)
+    G = _floored_exp(dist2 / (lam * lam)[:, None])
+    box = G if t.ss == 1 else G.reshape(len(lam), -1, t.ss).mean(axis=2)
+    return box, G, dist2
 
 
 def _floored_exp(x):
@@ -224,14 +235,14 @@ def _grow(t: _Target, atoms: "_Atoms", axes, lam, c, n: int):
     """Matching-pursuit peel-off up to n lobes: add the atom (texel-centre axis, width in λmin..1.5)
     with the largest objective decrease on its own (gradient R - ν of the power-penalised loss),
     re-solve all amplitudes by NNLS, discard lobes NNLS zeroes; at most 2n + 8 additions."""
-    G = _design(t.D, axes, lam)[0]
+    G = _design(t, axes, lam)[0]
     c, nu = _solve_amplitudes(t, G, c) if len(lam) else (c, np.zeros(3))
     for _ in range(2 * n + 8):
         if len(lam) >= n:
             break
         p, width = atoms.best((t.L - G.T @ c - nu) * t.w[:, None])
         axes, lam = np.vstack([axes, t.D[p]]), np.append(lam, width)
-        G = np.vstack([G, _design(t.D, t.D[p:p + 1], lam[-1:])[0]])
+        G = np.vstack([G, _design(t, t.D[p:p + 1], lam[-1:])[0]])
         c, nu = _solve_amplitudes(t, G, np.vstack([c, np.zeros(3)]))
         live = c.sum(axis=1) > 0
         axes, lam, G, c = axes[live], lam[live], G[live], c[live]
@@ -296,9 +307,9 @@ def _refine(t: _Target, axes, lam, c, iterations: int, lam_lo: float, lam_hi: fl
     moments = np.zeros((4, n, 3))                # Adam m, v of the axes; of log λ (in column 0)
     best = (np.inf, axes, s)
     for it in range(iterations + 1):
-        G, dist2 = _design(t.D, axes, np.exp(s))
-        c, nu = _solve_amplitudes(t, G, c)
-        R = t.L - G.T @ c
+        box, G, dist2 = _design(t, axes, np.exp(s))
+        c, nu = _solve_amplitudes(t, box, c)
+        R = t.L - box.T @ c
         E = t.energy(R) * scale
         if E < best[0]:
             best = (E, axes, s)
@@ -311,7 +322,8 @@ def _refine(t: _Target, axes, lam, c, iterations: int, lam_lo: float, lam_hi: fl
             s, moments = np.log(lam), np.concatenate(
                 [moments[:, live], np.zeros((4, len(lam) - live.sum(), 3))], axis=1)
             continue
-        M = (c @ ((R - nu) * t.w[:, None]).T) * G * scale
+        Q = c @ ((R - nu) * (t.w * (scale / t.ss))[:, None]).T
+        M = (Q if t.ss == 1 else np.repeat(Q, t.ss, axis=1)) * G
         inv = np.exp(-2.0 * s)
         gx = -4.0 * inv[:, None] * (M @ t.D)
         gx -= np.sum(gx * axes, axis=1, keepdims=True) * axes
@@ -405,21 +417,20 @@ def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
         spread = math.sqrt(float(e @ (2.0 - 2.0 * (t.D[g] @ axis))) / float(e.sum()))
         margin = max(SOURCE_MARGIN * math.pi / h, 3.0 * spread)
         rows, cols = _window(axis, extent + margin, H, W)
-        D = texel_directions_window(H, W, rows, cols)
-        omega = np.repeat(texel_solid_angles(H, W)[rows, :1], len(cols), axis=1).reshape(-1)
         L = env.radiance[rows][:, cols].reshape(-1, 3).astype(np.float64)
-        fit_row = (np.arange(H)[rows] * h // H)[:, None]
-        fit_col = (cols * w // W)[None, :]
-        inside = np.isin((fit_row * w + fit_col).reshape(-1), g)
+        fit_texel = (np.arange(H)[rows] * h // H)[:, None] * w + (cols * w // W)[None, :]
         lum = L @ REC709_LUMA
-        excess = np.where((inside & (lum > tau))[:, None],
-                          L * (1.0 - tau / np.maximum(lum, tau))[:, None], 0.0)
-        target = _Target.with_radiance(D, omega, excess)
+        above = np.isin(fit_texel.reshape(-1), g) & (lum > tau)
+        excess = np.where(above[:, None], L * (1.0 - tau / np.maximum(lum, tau))[:, None], 0.0)
+        omega = np.repeat(texel_solid_angles(H, W)[rows, :1], len(cols), axis=1).reshape(-1)
+        target = _Target.with_radiance(_subsamples(H, W, rows, cols), omega, excess)
         ex = omega * (excess @ REC709_LUMA)
-        axis = _unit(ex @ D)
-        lam_min, lam_max = math.pi / H, margin / 3.0
-        lam = math.sqrt(float(ex @ (2.0 - 2.0 * (D @ axis))) / float(ex.sum()))
-        sources.append(_Source(rows, cols, target, axis, min(max(lam, lam_min), lam_max), lam_max))
+        centres = target.D.reshape(len(ex), -1, 3).mean(axis=1)
+        axis = _unit(ex @ centres)
+        lam_min, lam_max = math.pi / (SUBSAMPLES * H), margin / 3.0
+        spread = math.sqrt(float(ex @ (2.0 - 2.0 * (centres @ axis))) / float(ex.sum()))
+        sources.append(_Source(rows, cols, target, axis, min(max(spread, lam_min), lam_max),
+                               lam_max))
     return sources
 
 
@@ -441,11 +452,19 @@ def _window(axis, radius, H, W):
     return slice(r0, r1), np.unique((c + np.arange(-half, half + 1)) % W)
 
 
-def texel_directions_window(H, W, rows: slice, cols):
-    """Texel-centre directions of the full-resolution window rows x cols, flattened (n, 3)."""
-    u = (np.asarray(cols) + 0.5) / W
-    v = 1.0 - (np.arange(H)[rows] + 0.5) / H
-    return uv_to_direction(u[None, :], v[:, None]).reshape(-1, 3)
+def _subsamples(H, W, rows: slice, cols, k: int = SUBSAMPLES):
+    """k x k equal-area sub-sample directions of each texel of the window rows x cols, texel-major
+    ((n_texels * k²), 3): uniform in u and in cos ϑ within the texel (§4.4)."""
+    z = np.cos(np.pi * np.arange(H + 1) / H)[rows.start:rows.stop + 1]
+    f = (np.arange(k) + 0.5) / k
+    zs = z[:-1, None] + (z[1:] - z[:-1])[:, None] * f                  # (rows, k)
+    us = (np.asarray(cols)[:, None] + f) / W                           # (cols, k)
+    phi = np.pi - 2.0 * np.pi * us
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - zs * zs))
+    d = np.stack(np.broadcast_arrays(sin_t[:, None, :, None] * np.cos(phi)[None, :, None, :],
+                                     sin_t[:, None, :, None] * np.sin(phi)[None, :, None, :],
+                                     zs[:, None, :, None] + 0.0 * phi[None, :, None, :]), axis=-1)
+    return d.reshape(-1, 3)
 
 
 def _window_to_grid(sources, values, full_shape, grid):
@@ -460,16 +479,25 @@ def _window_to_grid(sources, values, full_shape, grid):
     return resample_rows(cols_avg, h).reshape(-1, 3)
 
 
-def _fit_source(src: _Source, H: int, iterations: int) -> SRBFLights:
-    """One lobe per source, refined at full resolution (λ >= one full-resolution texel), with its
-    power preserved (§4.5 step 4, "refit that one lobe at full resolution")."""
-    t, axes, lam = src.target, src.axis[None, :], np.array([src.lam])
-    c = _solve_amplitudes(t, _design(t.D, axes, lam)[0])[0]
-    axes, lam = _refine(t, axes, lam, c, iterations, math.pi / H, src.lam_max)
+def _box(lights: SRBFLights, t: _Target):
+    """Texel means (P, 3) of the lights' radiance over the target's sub-samples."""
+    return lights.radiance(t.D).reshape(len(t.w), t.ss, 3).mean(axis=1)
+
+
+def _fit_source(src: _Source, k: int, H: int, iterations: int) -> SRBFLights:
+    """k lobes for one source, fitted at full resolution (λ >= half a texel, box-filtered) with its
+    power preserved (§4.5 step 4, "refit that one lobe at full resolution"): the first at the
+    source's centroid with its spread as width, the others peeled off at the residual maximum."""
+    t, lam_lo = src.target, math.pi / (SUBSAMPLES * H)
+    axes, lam = src.axis[None, :], np.array([src.lam])
+    c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0])
+    for _ in range(k - 1):
+        p = int(np.argmax((t.L - _design(t, axes, lam)[0].T @ c - nu) @ REC709_LUMA))
+        axes, lam = np.vstack([axes, t.centre(p)]), np.append(lam, lam_lo)
+        c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0], np.vstack([c, np.zeros(3)]))
+    axes, lam = _refine(t, axes, lam, c, iterations, lam_lo, src.lam_max)
     return _final_lights(t, axes, lam, 0.0)
 
-
-# ---------------------------------------------------------------- final NNLS, culling, report
 
 def _fit_part(t: _Target, atoms: _Atoms, n: int, iterations: int, drop_power: float):
     """Peel-off, refinement and final NNLS of n lobes on the fit grid (§4.5 steps 3–5)."""
@@ -483,12 +511,12 @@ def _fit_part(t: _Target, atoms: _Atoms, n: int, iterations: int, drop_power: fl
 def _final_lights(t: _Target, axes, lam, drop_power: float) -> SRBFLights:
     """Final NNLS; drop the weakest lobes while their combined power (RGB sum) stays below
     drop_power (zero-power lobes always go), and re-solve (§4.5 step 5)."""
-    c = _solve_amplitudes(t, _design(t.D, axes, lam)[0])[0]
+    c = _solve_amplitudes(t, _design(t, axes, lam)[0])[0]
     power = c.sum(axis=1) * srbf_integral(lam)
     order = np.argsort(power, kind="stable")
     keep = np.sort(order[(np.cumsum(power[order]) > drop_power) & (power[order] > 0)])
     axes, lam = axes[keep], lam[keep]
-    return SRBFLights(axes, lam, _solve_amplitudes(t, _design(t.D, axes, lam)[0])[0])
+    return SRBFLights(axes, lam, _solve_amplitudes(t, _design(t, axes, lam)[0])[0])
 
 
 def _strongest_first(parts) -> SRBFLights:
@@ -537,8 +565,8 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
     (fit_height, 2 fit_height); λmin is one fit-grid texel (π/fit_height ≈ 0.05 at 128x64).
     Compact bright sources (suns, lamps; at most n // 2) are peeled off first: each one's light
-    above a level τ gets one lobe fitted at full resolution; the rest of the map (sources clipped
-    at τ) gets the other lobes on the fit grid.  Every part is fitted in linear radiance with its
+    above a level τ gets max(1, n // 16) lobes (at most n // 2 in all) fitted at full resolution;
+    the rest of the map (sources clipped at τ) gets the other lobes on the fit grid.  Every part is fitted in linear radiance with its
     own power preserved, so an under-resolved source cannot pull the light of the sky or of other
     sources into itself.  len(lights) <= n_lights: negligible lobes are dropped.
     The report is computed on the fit grid, source lobes area-averaged from full resolution.
@@ -550,14 +578,15 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     t = _Target.of(env if env.shape == grid else env.downsample(*grid))
     groups, tau = _bright_sources(t, grid, n // 2)
     sources = _full_res_sources(env, t, groups, tau, grid)
-    peaks = [_fit_source(src, env.shape[0], iterations) for src in sources]
+    per_source = max(1, min(n // SOURCE_LOBES_EVERY, n // 2 // max(1, len(sources))))
+    peaks = [_fit_source(src, per_source, env.shape[0], iterations) for src in sources]
     base = _Target.with_radiance(t.D, t.w, np.maximum(
         t.L - _window_to_grid(sources, [s.target.L for s in sources], env.shape, grid), 0.0))
-    rest = _fit_part(base, _atoms(grid), n - len(peaks), iterations,
+    rest = _fit_part(base, _atoms(grid), n - sum(len(p) for p in peaks), iterations,
                      drop_fraction * float(t.power.sum()))
     lights = _strongest_first(peaks + [rest])
     F = rest.radiance(t.D) + _window_to_grid(
-        sources, [p.radiance(s.target.D) for p, s in zip(peaks, sources)], env.shape, grid)
+        sources, [_box(p, s.target) for p, s in zip(peaks, sources)], env.shape, grid)
     return lights, _report(t, F, lights, n, grid, time.perf_counter() - t0)
 
 

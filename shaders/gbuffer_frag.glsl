@@ -1,8 +1,8 @@
-/* G-buffer pass: tangent + coverage, major axis, direction to the viewer, per-strand absorption. */
+/* G-buffer pass: tangent (w = 1 marks hair), major axis, direction to the viewer, per-strand absorption. */
 void main()
 {
   vec3 wo = (u_eye.w > 0.5) ? u_eye.xyz - v_pos : u_eye.xyz;
-  o_tangent = vec4(normalize(v_tan), v_coverage);
+  o_tangent = vec4(normalize(v_tan), 1.0);
   o_normal = vec4(v_nrm, 1.0);
   o_view = vec4(normalize(wo), 1.0);
   o_sigma = v_sigma;

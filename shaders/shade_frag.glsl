@@ -1,5 +1,5 @@
-/* Deferred shading pass: one closed-form evaluation per covered pixel; outputs R, TT, TRT
- * premultiplied by the strand coverage. */
+/* Deferred shading pass: one closed-form evaluation per hair pixel (the nearest strand); outputs R, TT,
+ * TRT premultiplied by 1 - exp(-tau), tau the summed optical depth of all strands there. */
 HairParams hair_params(vec4 sigma_override)
 {
   HairParams prm;
@@ -20,10 +20,12 @@ void main()
 {
   ivec2 p = ivec2(gl_FragCoord.xy);
   vec4 t = texelFetch(gb_tangent, p, 0);
+  vec4 cover = texelFetch(gb_coverage, p, 0);   /* x: summed optical depth, y: 1 behind an occluder */
   if (!(t.w > 0.0)) {
-    o_r = vec4(0.0);
-    o_tt = vec4(0.0);
-    o_trt = vec4(0.0);
+    vec4 background = vec4(0.0, 0.0, 0.0, cover.y);  /* occluders hold out */
+    o_r = background;
+    o_tt = background;
+    o_trt = background;
     return;
   }
   vec3 u = normalize(t.xyz);
@@ -33,7 +35,9 @@ void main()
   HairParams prm = hair_params(texelFetch(gb_sigma, p, 0));
   vec3 r, tt, trt;
   shade(prm, u, v, wo, r, tt, trt);
-  o_r = vec4(r * t.w, t.w);
-  o_tt = vec4(tt * t.w, t.w);
-  o_trt = vec4(trt * t.w, t.w);
+  float hair_alpha = 1.0 - exp(-cover.x);
+  float alpha = 1.0 - exp(-cover.x) * (1.0 - cover.y);     /* hair over a black holdout */
+  o_r = vec4(r * hair_alpha, alpha);
+  o_tt = vec4(tt * hair_alpha, alpha);
+  o_trt = vec4(trt * hair_alpha, alpha);
 }

@@ -1,0 +1,223 @@
+"""Scene extraction: hair from evaluated Curves objects, the environment from the world, camera matrices.
+
+Data flows one way: Blender data -> these functions -> numpy -> the renderer.  Only float32/int32
+``foreach_get`` reads (PLATFORM.md §4.1).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from ..precompute.envmap import EnvMap
+from .renderer import HairGeometry
+
+DEFAULT_RADIUS = 0.00004            # 40 micrometres (in metres), Blender's hair default radius scale
+SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
+
+
+class ExtractionWarning(UserWarning):
+    """Degenerate hair was skipped; the message says how much and why."""
+
+
+def _read(collection, attr, n, width, dtype=np.float32):
+    out = np.empty(n * width, dtype)
+    collection.foreach_get(attr, out)
+    return out.reshape(n, width) if width > 1 else out
+
+
+def _attribute(curves, name):
+    """(values (n, k) float32, domain) of a Curves attribute, or None."""
+    a = curves.attributes.get(name)
+    if a is None or a.domain not in ('POINT', 'CURVE'):
+        return None
+    n = len(a.data)
+    if a.data_type == 'FLOAT':
+        return _read(a.data, "value", n, 1)[:, None], a.domain
+    if a.data_type in ('FLOAT_VECTOR',):
+        return _read(a.data, "vector", n, 3), a.domain
+    if a.data_type in ('FLOAT_COLOR',):
+        return _read(a.data, "color", n, 4)[:, :3], a.domain
+    return None
+
+
+def curve_tangents(positions, offsets):
+    """Unit tangents root -> tip by central differences inside each curve (one-sided at the ends);
+    points on zero-length steps take the nearest valid tangent of their curve."""
+    n = len(positions)
+    index = np.arange(n)
+    curve = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    nxt, prv = np.minimum(index + 1, n - 1), np.maximum(index - 1, 0)
+    nxt = np.where(curve[nxt] == curve, nxt, index)
+    prv = np.where(curve[prv] == curve, prv, index)
+    t = positions[nxt] - positions[prv]
+    length = np.linalg.norm(t, axis=1)
+    valid = length > 1e-12
+    t = np.where(valid[:, None], t / np.where(valid, length, 1.0)[:, None], 0.0)
+    last = np.maximum.accumulate(np.where(valid, index, -1))              # forward fill
+    src = np.maximum(last, 0)
+    fill = ~valid & (last >= 0) & (curve[src] == curve)
+    t[fill], valid = t[src[fill]], valid | fill
+    first = np.minimum.accumulate(np.where(valid, index, n)[::-1])[::-1]  # backward fill
+    src = np.minimum(first, n - 1)
+    fill = ~valid & (first < n) & (curve[src] == curve)
+    t[fill] = t[src[fill]]
+    return t.astype(np.float32)
+
+
+def perpendicular(t):
+    """A stable unit vector perpendicular to each tangent (the major axis when none is given)."""
+    ref = np.where(np.abs(t[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    v = np.cross(t, ref)
+    return (v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+
+
+def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None):
+    """HairGeometry from raw arrays: drops curves with < 2 points, non-finite positions or zero length
+    (with an ExtractionWarning), transforms to world space and computes tangents and axes."""
+    positions = np.asarray(positions, np.float32).reshape(-1, 3)
+    offsets = np.asarray(offsets, np.int64)
+    counts = np.diff(offsets)
+    n_curves = len(counts)
+    curve = np.repeat(np.arange(n_curves), counts)
+    finite = np.bincount(curve, weights=~np.all(np.isfinite(positions), axis=1), minlength=n_curves) == 0
+    span = np.zeros(n_curves)
+    if len(positions):
+        lo = np.full((n_curves, 3), np.inf); hi = np.full((n_curves, 3), -np.inf)
+        safe = np.where(np.isfinite(positions), positions, 0.0)
+        np.minimum.at(lo, curve, safe); np.maximum.at(hi, curve, safe)
+        span = np.where(counts > 0, np.max(hi - lo, axis=1, initial=0.0), 0.0)
+    keep = (counts >= 2) & finite & (span > 0.0)
+    dropped = {"fewer than 2 points": int(np.sum(counts < 2)),
+               "non-finite positions": int(np.sum((counts >= 2) & ~finite)),
+               "zero length": int(np.sum((counts >= 2) & finite & ~(span > 0.0)))}
+    if n_curves == 0:
+        warnings.warn("the hair object has no curves: nothing to draw", ExtractionWarning, stacklevel=2)
+    elif not keep.all():
+        why = ", ".join(f"{v} with {k}" for k, v in dropped.items() if v)
+        warnings.warn(f"skipped {int((~keep).sum())} of {n_curves} curves ({why})", ExtractionWarning,
+                      stacklevel=2)
+    point_keep = keep[curve] if len(curve) else np.zeros(0, bool)
+    pos = positions[point_keep]
+    new_offsets = np.concatenate([[0], np.cumsum(counts[keep])]).astype(np.int32)
+    rad = (np.full(len(positions), DEFAULT_RADIUS, np.float32) if radius is None
+           else np.asarray(radius, np.float32).reshape(-1))[point_keep]
+    sig = np.zeros((len(pos), 4), np.float32)
+    if sigma is not None:
+        sig[:, :3] = np.asarray(sigma, np.float32).reshape(-1, 3)[point_keep]
+        sig[:, 3] = 1.0
+    if matrix is not None:
+        m = np.asarray(matrix, np.float64)
+        pos = (pos @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+        rad = rad * np.float32(abs(np.linalg.det(m[:3, :3])) ** (1.0 / 3.0))
+    tan = curve_tangents(pos.astype(np.float64), new_offsets) if len(pos) else np.zeros((0, 3), np.float32)
+    rad = np.where(np.isfinite(rad) & (rad > 0), rad, DEFAULT_RADIUS).astype(np.float32)
+    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig, new_offsets)
+
+
+def hair_from_object(obj, depsgraph):
+    """World-space HairGeometry of a Curves object as evaluated (geometry-nodes hair included)."""
+    cv = obj.evaluated_get(depsgraph).data
+    n_points, n_curves = len(cv.points), len(cv.curves)
+    positions = _read(cv.position_data, "vector", n_points, 3)
+    offsets = _read(cv.curve_offset_data, "value", n_curves + 1, 1, np.int32)
+    radius = None
+    r = cv.attributes.get("radius")
+    if r is not None and r.domain == 'POINT':
+        radius = _read(r.data, "value", n_points, 1)
+    sigma = None
+    found = _attribute(cv, SIGMA_ATTRIBUTE)
+    if found is not None:
+        values, domain = found
+        values = np.broadcast_to(values, (len(values), 3))
+        sigma = np.repeat(values, np.diff(offsets), axis=0) if domain == 'CURVE' else values
+    return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world))
+
+
+def camera_view(scene, camera, width, height):
+    """(view_proj (4, 4), eye (4,), pixel_factor) of a camera object at a resolution."""
+    import bpy
+    dg = bpy.context.evaluated_depsgraph_get()
+    proj = np.array(camera.calc_matrix_camera(dg, x=width, y=height, scale_x=1.0, scale_y=1.0))
+    world = np.array(camera.matrix_world)
+    view = np.linalg.inv(world)
+    return view_from_matrices(view, proj, height)
+
+
+def view_from_matrices(view, proj, height):
+    """(view_proj, eye, pixel_factor) of any view/projection pair (perspective or orthographic)."""
+    view = np.asarray(view, np.float64)
+    proj = np.asarray(proj, np.float64)
+    world = np.linalg.inv(view)
+    perspective = abs(proj[3, 3]) < 0.5
+    eye = np.append(world[:3, 3], 1.0) if perspective else np.append(world[:3, 2], 0.0)
+    return proj @ view, eye, 1.0 / (abs(proj[1, 1]) * height)
+
+
+# ---------------------------------------------------------------- world environment
+
+def _upstream(socket):
+    links = [lk for lk in socket.links if not lk.is_muted]
+    return links[0].from_node if links else None
+
+
+def environment_from_world(world):
+    """(EnvMap, rotation R (3, 3) with d_img = R d_world, strength) from the world's node tree.
+
+    Walks from the active World Output through Background to the first Environment Texture,
+    recording a Mapping node's rotation and the Background strength on the way (PLATFORM §5.1).
+    """
+    if world is None or world.node_tree is None:
+        raise ValueError("the scene has no world node tree: add a world with an Environment Texture")
+    outputs = [n for n in world.node_tree.nodes if n.bl_idname == 'ShaderNodeOutputWorld']
+    out = next((n for n in outputs if n.is_active_output), outputs[0] if outputs else None)
+    if out is None:
+        raise ValueError("the world has no World Output node")
+    strength, rotation, node = 1.0, np.eye(3), _upstream(out.inputs["Surface"])
+    while node is not None and node.bl_idname != 'ShaderNodeTexEnvironment':
+        if node.bl_idname == 'ShaderNodeBackground':
+            strength *= float(node.inputs["Strength"].default_value)
+            node = _upstream(node.inputs["Color"])
+        elif node.bl_idname == 'ShaderNodeMapping':
+            from mathutils import Euler
+            rotation = np.array(Euler(node.inputs["Rotation"].default_value, 'XYZ').to_matrix()) @ rotation
+            node = _upstream(node.inputs["Vector"])
+        else:
+            inputs = [i for i in node.inputs if i.is_linked]
+            node = _upstream(inputs[0]) if inputs else None
+    if node is None or node.image is None:
+        raise ValueError("no Environment Texture with an image feeds the world output: "
+                         "connect an HDRI through Background")
+    img = node.image
+    w, h = img.size
+    if w == 0 or h == 0:
+        raise ValueError(f"the environment image {img.name!r} has no pixels (missing file?)")
+    a = np.empty(w * h * img.channels, np.float32)
+    img.pixels.foreach_get(a)
+    env = EnvMap.from_array(a.reshape(h, w, img.channels)[::-1])
+    return env, rotation, strength
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)):
+    """World -> camera view matrix looking from eye to target (camera looks down -Z)."""
+    eye, target, up = (np.asarray(x, np.float64) for x in (eye, target, up))
+    f = target - eye
+    f /= np.linalg.norm(f)
+    s = np.cross(f, up)
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    m[:3, 3] = -m[:3, :3] @ eye
+    return m
+
+
+def perspective(fov_y, aspect, near, far):
+    """OpenGL perspective projection."""
+    f = 1.0 / math.tan(0.5 * fov_y)
+    m = np.zeros((4, 4))
+    m[0, 0], m[1, 1] = f / aspect, f
+    m[2, 2], m[2, 3] = (far + near) / (near - far), 2.0 * far * near / (near - far)
+    m[3, 2] = -1.0
+    return m

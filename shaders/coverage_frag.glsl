@@ -1,0 +1,6 @@
+/* Coverage pass: optical depth -ln(1 - coverage) of every strand in front of the occluders, summed
+ * with additive blending; the shading pass turns it into alpha = 1 - exp(-sum). */
+void main()
+{
+  o_tau = vec4(-log(1.0 - min(v_coverage, 0.9999)), 0.0, 0.0, 1.0);
+}

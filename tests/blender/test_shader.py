@@ -1,0 +1,128 @@
+"""The GLSL closed form against its numpy twin and against the ground truth (background bpy, llvmpipe).
+
+The shading pass is driven with G-buffers made in numpy (known tangents, axes and view directions per
+pixel), so these tests isolate the shader math from rasterisation (VALIDATION.md §3.4, §3.9).
+"""
+import numpy as np
+import pytest
+import support
+
+from hair_lookdev.addon.gpu_util import ShaderCompileError, compile_shader
+from hair_lookdev.precompute import closed_form, envmap, ground_truth, srbf
+from hair_lookdev.precompute.params import DEG, LOBES, HairParams
+from hair_lookdev.precompute.srbf import SRBFLights
+
+RTOL = 1e-3                    # float32 tolerance where the radiance is not tiny (> 1e-3 of the max)
+
+
+def unit(x):
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def random_gbuffer(rng, h, w):
+    u = unit(rng.normal(size=(h, w, 3)))
+    u[0, :4] = (0.0, 0.0, 1.0)                  # view and lights along the tangent below
+    v = unit(np.cross(u, unit(rng.normal(size=(h, w, 3)))))
+    wo = unit(rng.normal(size=(h, w, 3)))
+    wo[0, 0] = u[0, 0]
+    wo[0, 1] = -u[0, 1]
+    return u, v, wo
+
+
+def compare(gpu_images, twin, mask=None):
+    worst = {}
+    for t in LOBES:
+        got = gpu_images[t][..., :3].reshape(-1, 3)
+        ref = twin[t].reshape(-1, 3)
+        big = np.abs(ref) > 1e-3 * np.abs(ref).max()
+        assert np.all(np.isfinite(got)) and np.all(got >= 0.0)
+        worst[t] = float(np.max(np.abs(got - ref)[big] / np.abs(ref)[big]))
+    return worst
+
+
+@pytest.mark.parametrize("variant", [dict(), dict(ecc=0.85), dict(eta=1.3, sigma_a=(0.0, 0.05, 3.0)),
+                                     dict(beta_R=2 * DEG, beta_TT=1 * DEG, beta_TRT=4 * DEG, k_G=3.0)])
+def test_glsl_matches_numpy_twin(renderer, tabs, variant):
+    """The test that proves the shader is the math: per pixel, float32 tolerance."""
+    rng = np.random.default_rng(11)
+    h, w = 24, 32
+    u, v, wo = random_gbuffer(rng, h, w)
+    n = 12
+    axes = unit(rng.normal(size=(n, 3)))
+    axes[0] = (0.0, 0.0, 1.0)
+    lights = SRBFLights(axes.astype(np.float32), np.geomspace(0.01, 1.5, n).astype(np.float32),
+                        rng.uniform(0.1, 3.0, (n, 3)).astype(np.float32))
+    prm = HairParams(**variant)
+    renderer.set_lighting(prm, lights)
+    images = renderer.shade_gbuffer(u, v, wo)
+    twin = closed_form.shade(prm, tabs, lights, *(a.reshape(-1, 3) for a in (u, v, wo)))
+    worst = compare(images, twin)
+    print(f"\n{variant}: GLSL vs numpy twin max rel " + "  ".join(f"{t} {e:.1e}" for t, e in worst.items()))
+    assert max(worst.values()) <= RTOL
+
+
+def test_per_pixel_absorption_override(renderer, tabs):
+    """Spatially varying absorption reaches the shader per pixel (G-buffer override, weight 1)."""
+    rng = np.random.default_rng(5)
+    h, w = 8, 16
+    u, v, wo = random_gbuffer(rng, h, w)
+    sigma = np.zeros((h, w, 4), np.float32)
+    sigma[..., :3] = rng.uniform(0.0, 4.0, (h, w, 3))
+    sigma[..., 3] = 1.0
+    lights = SRBFLights(np.array([[0.3, -0.5, 0.8]], np.float32) / np.float32(np.sqrt(0.98)),
+                        np.array([0.4], np.float32), np.ones((1, 3), np.float32))
+    prm = HairParams()
+    renderer.set_lighting(prm, lights)
+    images = renderer.shade_gbuffer(u, v, wo, sigma)
+    for t in ("TT", "TRT"):
+        got = images[t][..., :3].reshape(-1, 3)
+        for i in range(0, h * w, 13):
+            p = HairParams(sigma_a=tuple(float(s) for s in sigma.reshape(-1, 4)[i, :3]))
+            ref = closed_form.shade(p, tabs, lights, u.reshape(-1, 3)[i:i + 1], v.reshape(-1, 3)[i:i + 1],
+                                    wo.reshape(-1, 3)[i:i + 1], (t,))[t][0]
+            np.testing.assert_allclose(got[i], ref, rtol=RTOL, atol=1e-6 * max(ref.max(), 1e-30))
+
+
+@pytest.fixture(scope="module")
+def groom_frames():
+    rng = np.random.default_rng(3)
+    n = 48
+    tilt, az = rng.uniform(0.0, np.radians(50.0), n), rng.uniform(0.0, 2 * np.pi, n)
+    u = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), -np.cos(tilt)], -1)
+    el, vaz = rng.uniform(-0.35, 0.35, n), rng.uniform(0.0, 2 * np.pi, n)
+    wo = np.stack([np.cos(el) * np.cos(vaz), np.cos(el) * np.sin(vaz), np.sin(el)], -1)
+    v = unit(np.cross(u, unit(rng.normal(size=(n, 3)))))
+    return u, v, wo
+
+
+@pytest.mark.parametrize("name", ("courtyard", "forest", "city"))
+def test_glsl_under_hdris_approaches_ground_truth(renderer, groom_frames, name):
+    """GLSL render vs the exact model integrated over the whole map, N = 10, 20, 40 SRBF lights."""
+    u, v, wo = groom_frames
+    env = envmap.EnvMap.from_file(support.hdri_path(name))
+    small = env.downsample(128, 256)
+    ref = ground_truth.directional_reference(HairParams(), small.directions.reshape(-1, 3),
+                                             (small.radiance * small.solid_angles[..., None]).reshape(-1, 3),
+                                             u, v, wo)
+    errors = {}
+    for n in (10, 20, 40):
+        lights, _ = srbf.fit_srbf_cached(env, n)
+        renderer.set_lighting(HairParams(), lights)
+        images = renderer.shade_gbuffer(*(a.reshape(6, 8, 3) for a in (u, v, wo)))
+        got = sum(images[t][..., :3] for t in LOBES).reshape(-1, 3)
+        errors[n] = float(np.sqrt(np.sum((got - ref) ** 2) / np.sum(ref ** 2)))
+    print(f"\n{name}: GLSL vs ground truth rel RMSE " + "  ".join(f"N={n} {e:.3f}" for n, e in errors.items()))
+    assert errors[40] <= 0.10
+    assert errors[40] <= errors[10] * 1.02
+
+
+def test_compile_failure_carries_blenders_log():
+    import gpu
+    info = gpu.types.GPUShaderCreateInfo()
+    info.vertex_in(0, 'VEC2', "a_corner")
+    info.fragment_out(0, 'VEC4', "o")
+    info.vertex_source("void main() { gl_Position = vec4(a_corner, 0.0, 1.0); }")
+    info.fragment_source("void main() { o = vec4(undefined_symbol_xyz); }")
+    with pytest.raises(ShaderCompileError) as err:
+        compile_shader("broken", info)
+    assert "undefined_symbol_xyz" in str(err.value) or "error" in err.value.log.lower()
