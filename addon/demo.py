@@ -1,8 +1,9 @@
-"""The README's main job on the embedded default: bundled HDRI -> SRBF fit -> tables -> shaded swatch.
+"""The README's main job on the embedded default: a procedural groom on a head under ``forest.exr``.
 
-Writes into the output folder: ``env.png`` (the map), ``env_srbf.png`` (its SRBF fit), one PNG per
-table texture under ``tables/``, ``swatch.exr`` (beauty + R/TT/TRT layers) with PNGs of each, and
-``report.md`` with timings and errors.
+Builds the scene in Blender (head mesh, Curves groom, world with the HDRI, camera), extracts it the
+way the add-on does, fits the SRBF lights, bakes or loads the tables and renders with the GLSL
+closed form.  Writes ``beauty.exr`` (layers R, TT, TRT and the beauty), one PNG per lobe, the map
+and its SRBF fit, the table textures, and ``report.md``.
 """
 from __future__ import annotations
 
@@ -11,8 +12,13 @@ import time
 
 import numpy as np
 
-from ..precompute import closed_form, envmap, images, srbf, tables
-from ..precompute.params import HairParams
+from ..precompute import images, srbf, tables
+from ..precompute.cache import write_bytes_atomic
+from ..precompute.params import LOBES, HairParams
+from . import extract, groom
+from .renderer import HairRenderer, beauty
+
+BACKGROUND = 0.05                       # linear grey behind the hair in the PNGs
 
 
 def bundled_hdri(name: str) -> str:
@@ -26,20 +32,114 @@ def bundled_hdri(name: str) -> str:
     return path
 
 
-def hair_ball(size: int):
-    """Orthographic view (from -Y) of a sphere combed along its meridians: tangents, normals, mask."""
-    c = (np.arange(size) + 0.5) / size * 2.0 - 1.0
-    x, z = np.meshgrid(c, -c)                       # rows top-down
-    r2 = x * x + z * z
-    n = np.stack([x, -np.sqrt(np.maximum(1.0 - r2, 0.0)), z], -1)
-    down = n[..., 2:3] * n - np.array([0.0, 0.0, 1.0])     # meridian direction, root (crown) -> tip
-    length = np.linalg.norm(down, axis=-1)
-    mask = (r2 < 1.0) & (length > 1e-3)
-    u = down / np.maximum(length, 1e-12)[..., None]
-    return u[mask], n[mask], mask
+def sphere_triangles(radius, rings=32, segments=64):
+    """World-space triangles (T, 3, 3) of a UV sphere at the origin."""
+    th, ph = np.meshgrid(np.linspace(0, np.pi, rings + 1), np.linspace(0, 2 * np.pi, segments + 1), indexing="ij")
+    p = radius * np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    a, b, c, d = p[:-1, :-1], p[1:, :-1], p[1:, 1:], p[:-1, 1:]
+    return np.concatenate([np.stack([a, b, c], -2).reshape(-1, 3, 3), np.stack([a, c, d], -2).reshape(-1, 3, 3)])
+
+
+def build_scene(hdri_path, n_strands):
+    """The default scene in the current Blender file: head, groom, world, camera."""
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.view_settings.view_transform = 'Standard'
+    tris = sphere_triangles(groom.HEAD_RADIUS)
+    mesh = bpy.data.meshes.new("Head")
+    mesh.from_pydata(tris.reshape(-1, 3).tolist(), [], np.arange(len(tris) * 3).reshape(-1, 3).tolist())
+    scene.collection.objects.link(bpy.data.objects.new("Head", mesh))
+    pos, offsets, radius = groom.head_groom(n_strands)
+    hair = groom.make_curves_object("Groom", pos, offsets, radius, scene.collection)
+    world = bpy.data.worlds.new("Forest")
+    world.use_nodes = True
+    nodes = world.node_tree.nodes
+    env = nodes.new('ShaderNodeTexEnvironment')
+    env.image = bpy.data.images.load(hdri_path, check_existing=True)
+    world.node_tree.links.new(env.outputs["Color"], nodes["Background"].inputs["Color"])
+    scene.world = world
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    from mathutils import Matrix             # (RNA matrix arrays are column-major: go through Matrix)
+    cam.matrix_world = Matrix(np.linalg.inv(extract.look_at((0.62, 0.62, 0.12), (0.0, 0.0, -0.06))).tolist())
+    cam.data.lens = 50.0
+    scene.camera = cam
+    bpy.context.view_layer.update()
+    return scene, hair, cam, tris
+
+
+def over_background(img):
+    out = img.copy()
+    out[..., :3] += BACKGROUND * (1.0 - img[..., 3:4])
+    out[..., 3] = 1.0
+    return out
+
+
+def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000) -> None:
+    import bpy
+    os.makedirs(output, exist_ok=True)
+    t_start = time.perf_counter()
+    scene, hair, cam, head = build_scene(bundled_hdri(hdri), n_strands)
+    t0 = time.perf_counter()
+    env, rotation, strength = extract.environment_from_world(scene.world)
+    geom = extract.hair_from_object(hair, bpy.context.evaluated_depsgraph_get())
+    t_extract = time.perf_counter() - t0
+    lights, fit = srbf.fit_srbf_cached(env, n_lights)
+    lights = lights.rotated(rotation).scaled(strength)
+    tabs, tinfo = tables.load_or_bake()
+
+    t0 = time.perf_counter()
+    renderer = HairRenderer(tabs)
+    t_init = time.perf_counter() - t0
+    renderer.set_geometry(geom)
+    renderer.set_occluders(head)
+    prm = HairParams()
+    renderer.set_lighting(prm, lights)
+    view_proj, eye, pixel = extract.camera_view(scene, cam, size, size)
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        lobes = renderer.render(view_proj, eye, size, size, pixel)
+        times.append(time.perf_counter() - t0)
+    layers = dict(lobes, beauty=beauty(lobes))
+    images.write_exr(os.path.join(output, "beauty.exr"), layers)
+    exposure = -float(np.log2(max(np.percentile(layers["beauty"][..., :3].max(-1)[layers["beauty"][..., 3] > 0.5],
+                                                99.5), 1e-6)))
+    for name, img in layers.items():
+        images.write_png(os.path.join(output, f"{name}.png"), over_background(img), exposure)
+
+    preview = env.downsample(256, 512)
+    env_exposure = -float(np.log2(max(np.percentile(preview.luminance(), 99), 1e-6)))
+    images.write_png(os.path.join(output, "env.png"), preview.radiance, env_exposure)
+    images.write_png(os.path.join(output, "env_srbf.png"), lights.rotated(rotation.T).scaled(1.0 / strength)
+                     .radiance(preview.directions), env_exposure)
+    write_table_images(tabs, os.path.join(output, "tables"))
+
+    report = f"""# hair_lookdev demo
+
+| item | value |
+|---|---|
+| scene | head + {geom.n_curves} strands x {len(geom.positions) // max(geom.n_curves, 1)} points, camera 50 mm |
+| HDRI | `{os.path.basename(bundled_hdri(hdri))}` {env.shape[1]}x{env.shape[0]} (world Environment Texture) |
+| SRBF lights | {fit.n_lights} of {fit.n_requested} requested, fit {fit.seconds:.2f} s (cache {'hit' if fit.cache_hit else 'miss'}) |
+| fit error | relative L2 {fit.rel_l2:.3f}, log-RMSE {fit.log_rmse:.3f}, power ratio {fit.power_ratio:.3f} |
+| tables | {'loaded from cache' if tinfo['cache_hit'] else 'baked'} in {tinfo['seconds'] * 1e3:.0f} ms |
+| extraction | {t_extract * 1e3:.0f} ms |
+| renderer start (shaders, table upload) | {t_init:.2f} s |
+| frame {size}x{size} (GPU: this machine's) | {min(times):.2f} s best of 3 ({', '.join(f'{t:.2f}' for t in times)}) |
+| total | {time.perf_counter() - t_start:.1f} s |
+
+Images: `beauty.png` (R + TT + TRT), `{'.png`, `'.join(LOBES)}.png`, `beauty.exr` (linear, premultiplied,
+layers R, TT, TRT, beauty), `env.png` / `env_srbf.png` (the map and its fit), `tables/*.png`.
+Shadows and multiple scattering are not in this version.
+"""
+    write_bytes_atomic(os.path.join(output, "report.md"), report.encode())
+    print(report)
 
 
 def write_table_images(tabs: tables.Tables, folder: str) -> None:
+    """Each table texture's channels side by side, each normalised to its maximum."""
     os.makedirs(folder, exist_ok=True)
     for name, layout in tabs.texture_layout().items():
         tex = layout["array"]
@@ -47,52 +147,3 @@ def write_table_images(tabs: tables.Tables, folder: str) -> None:
         tiles = [np.repeat((np.abs(tex[::-1, :, c]) / scale[c])[..., None], 3, -1)
                  for c, meaning in enumerate(layout["channels"]) if meaning != "-"]
         images.write_png(os.path.join(folder, name + ".png"), np.concatenate(tiles, axis=1))
-
-
-def run(output: str, hdri: str, n_lights: int, size: int) -> None:
-    os.makedirs(output, exist_ok=True)
-    t0 = time.perf_counter()
-    env = envmap.EnvMap.from_file(bundled_hdri(hdri))
-    t_load = time.perf_counter() - t0
-    lights, fit = srbf.fit_srbf_cached(env, n_lights)
-    tabs, tinfo = tables.load_or_bake()
-    write_table_images(tabs, os.path.join(output, "tables"))
-
-    preview = env.downsample(256, 512)
-    exposure = -float(np.log2(max(np.percentile(preview.luminance(), 99), 1e-6)))
-    images.write_png(os.path.join(output, "env.png"), preview.radiance, exposure)
-    images.write_png(os.path.join(output, "env_srbf.png"), lights.radiance(preview.directions), exposure)
-
-    u, n, mask = hair_ball(size)
-    view = np.broadcast_to(np.array([0.0, -1.0, 0.0]), u.shape)
-    t1 = time.perf_counter()
-    lobes = closed_form.shade(HairParams(), tabs, lights, u, n, view)
-    t_shade = time.perf_counter() - t1
-    layers = {}
-    for name, rgb in lobes.items():
-        img = np.zeros(mask.shape + (3,), np.float32)
-        img[mask] = rgb
-        layers[name] = img
-    layers[""] = sum(layers.values())
-    images.write_exr(os.path.join(output, "swatch.exr"), layers)
-    beauty_exposure = -float(np.log2(max(np.percentile(layers[""][mask].max(-1), 99), 1e-6)))
-    for name, img in layers.items():
-        images.write_png(os.path.join(output, f"swatch{'_' + name if name else ''}.png"), img,
-                         beauty_exposure)
-
-    report = f"""# hair_lookdev demo
-
-| item | value |
-|---|---|
-| HDRI | `{os.path.basename(bundled_hdri(hdri))}` {env.shape[1]}x{env.shape[0]}, load {t_load * 1e3:.0f} ms |
-| SRBF lights | {fit.n_lights} of {fit.n_requested} requested, fit {fit.seconds:.2f} s (cache {'hit' if fit.cache_hit else 'miss'}) |
-| fit error | relative L2 {fit.rel_l2:.3f}, log-RMSE {fit.log_rmse:.3f}, power ratio {fit.power_ratio:.3f} |
-| tables | {'loaded from cache' if tinfo['cache_hit'] else 'baked'} in {tinfo['seconds'] * 1e3:.0f} ms |
-| swatch | {size}x{size}, {int(mask.sum())} hair pixels, numpy closed form {t_shade:.2f} s |
-
-Images: `env.png` (map), `env_srbf.png` (fit), `swatch.png` (R+TT+TRT), `swatch_R.png`,
-`swatch_TT.png`, `swatch_TRT.png`, `swatch.exr` (linear, one layer per lobe), `tables/*.png`.
-"""
-    from ..precompute.cache import write_bytes_atomic
-    write_bytes_atomic(os.path.join(output, "report.md"), report.encode())
-    print(report)

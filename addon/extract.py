@@ -121,7 +121,8 @@ def hair_from_object(obj, depsgraph):
     cv = obj.evaluated_get(depsgraph).data
     n_points, n_curves = len(cv.points), len(cv.curves)
     positions = _read(cv.position_data, "vector", n_points, 3)
-    offsets = _read(cv.curve_offset_data, "value", n_curves + 1, 1, np.int32)
+    offsets = (_read(cv.curve_offset_data, "value", n_curves + 1, 1, np.int32) if n_curves
+               else np.zeros(1, np.int32))                 # an empty Curves has no offset entries
     radius = None
     r = cv.attributes.get("radius")
     if r is not None and r.domain == 'POINT':

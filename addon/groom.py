@@ -28,8 +28,13 @@ def head_groom(n_strands=10000, points=24, length=0.28, curl=0.0, seed=1):
     step = length / (points - 1) * rng.uniform(0.8, 1.2, count)[:, None]
     pos = np.empty((count, points, 3))
     pos[:, 0] = n * HEAD_RADIUS
-    d = n.copy()
     gravity = np.array([0.0, 0.0, -1.0])
+    comb = gravity - (n @ gravity)[:, None] * n                # combed down the scalp, away from the crown
+    radial = n * np.array([1.0, 1.0, 0.0])
+    comb = comb + 0.3 * radial
+    comb /= np.maximum(np.linalg.norm(comb, axis=1, keepdims=True), 1e-9)
+    d = 0.35 * n + comb
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
     phase = rng.uniform(0.0, 2 * np.pi, count)
     for k in range(1, points):
         d = d + 0.22 * gravity
@@ -50,7 +55,7 @@ def head_groom(n_strands=10000, points=24, length=0.28, curl=0.0, seed=1):
         pos += amp * (np.cos(ang)[..., None] * a[:, None] + np.sin(ang)[..., None] * b[:, None])
     pos += rng.normal(0.0, 0.0008, pos.shape) * np.linspace(0.0, 1.0, points)[None, :, None]
     offsets = (np.arange(count + 1) * points).astype(np.int32)
-    radius = np.full(count * points, 0.00006, np.float32) * np.repeat(np.linspace(1.0, 0.4, points)[None],
+    radius = np.full(count * points, 0.00008, np.float32) * np.repeat(np.linspace(1.0, 0.4, points)[None],
                                                                         count, 0).ravel()
     return pos.reshape(-1, 3).astype(np.float32), offsets, radius.astype(np.float32)
 

@@ -212,3 +212,12 @@ def width_from_energy(a, E):
     uniform = rho >= RHO_UNIFORM
     kappa = np.where(uniform, 0.0, kappa).astype(kappa.dtype)
     return E / circ_integral_kappa(kappa), kappa
+
+
+@functools.lru_cache(maxsize=None)
+def legendre_rule(n):
+    """Gauss-Legendre nodes and weights on [-1, 1] (float64, cached: building 512 nodes costs ~60 ms)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.flags.writeable = False
+    w.flags.writeable = False
+    return x, w

@@ -4,10 +4,11 @@ L_o(ωo) = ∫ G(ωi; ξ, λ) S_t(ωi, ωo) cos θi dωi with dωi = cos θi dθ
 model of ``marschner`` (no circular-Gaussian or table substitutes).  G separates exactly (§4.2):
 G = g^c(θi; θj, λ) · exp(-4 cos θi cos θj sin²((φi - φj)/2) / λ²).
 
-- θi: composite Gauss-Legendre, panels split at the lobe centre 2α_t - θo and at the SRBF latitude θj, on the
-  window where both G and M_t exceed e^-36 of their peaks.
+- θi: composite Gauss-Legendre, panels split at the lobe centre 2α_t - θo, at the SRBF latitude θj and at the
+  model's kinks in θd (TIR onset η'' = 1, TRT caustic switches), on the window where G and M_t exceed e^-36.
 - φi, method 'h' (default): the defining h-integral ∫ N_p(φ) f(φ) dφ = ½∫ A_p(h) f(φ(p, h)) dh with h = sin γ and
-  composite Gauss-Legendre in γ (smooth integrand, no caustic singularities); for TRT the caustic notch multiplies
+  composite Gauss-Legendre in γ (smooth integrand, no caustic singularities; a sine map removes the square-root
+  edge of p-wave TIR); for TRT the caustic notch multiplies
   the h-integrand and the two glints are integrated on a periodic trapezoid in φ (§2.7).
 - φi, method 'phi': periodic trapezoid in φi of the pointwise root-sum N_t; the only exact route for eccentric
   fibres (TRT with a != 1, where η* follows φh = (φi + φo)/2), and an independent check of 'h' otherwise.
@@ -22,7 +23,7 @@ import numpy as np
 
 from . import marschner
 from .envmap import REC709_LUMA
-from .gaussians import wrap
+from .gaussians import legendre_rule, wrap
 from .params import LOBES
 from .srbf import srbf_integral
 
@@ -35,7 +36,7 @@ MAX_LEVEL = 4             # at most 2^4 times the level-0 resolution
 ZERO_FLOOR = 1e-10        # results below this fraction of ∫G count as zero in the convergence test
 LIGHT_CHUNK = 1 << 17     # shading points x lights per scattering call in directional_reference
 METHODS = ("h", "phi")
-KINK_GRADING = np.array([0.0])   # geometric panels at kinks
+TIR_GRADING = 0.2 * np.array([0.0, -1.0, 1.0, -0.25, 0.25, -1 / 16, 1 / 16, -1 / 64, 1 / 64])  # graded
 F_MIN = 1e-20             # h-integrand nodes whose SRBF factor is below this are skipped
 
 
@@ -43,14 +44,9 @@ class GroundTruthError(ValueError):
     """Bad input to the ground-truth integrators."""
 
 
-@functools.lru_cache(maxsize=None)
-def _legendre(order):
-    return np.polynomial.legendre.leggauss(order)
-
-
 def composite_gauss_legendre(breaks, order):
     """Composite Gauss-Legendre rule (x, w) with `order` points on each panel between sorted `breaks`."""
-    t, wt = _legendre(order)
+    t, wt = legendre_rule(order)
     a, b = breaks[..., :-1, None], breaks[..., 1:, None]
     shape = breaks.shape[:-1] + (-1,)
     return (0.5 * (a + b) + 0.5 * (b - a) * t).reshape(shape), (0.5 * (b - a) * wt).reshape(shape)
@@ -82,13 +78,13 @@ def theta_i_of_eta_p(eta, eta_p, theta_o):
 
 
 def theta_kinks(prm, lobe, theta_o):
-    """θi where N_t has a kink in θd: the onset of p-wave TIR, η'' = 1 (§2.3), and the TRT switches of §2.7."""
+    """θi panel ends at the kinks of N_t in θd: the TRT switches of §2.7, and geometrically graded panels
+    around the onset of p-wave TIR, η'' = 1 (§2.3), where N_t has a fractional-power edge."""
     tir = math.acos(1.0 / math.sqrt(prm.eta * prm.eta + 1.0))
-    kinks = [np.array([theta_o - 2.0 * tir, theta_o + 2.0 * tir])]
+    kinks = [(np.array([theta_o - 2.0 * tir, theta_o + 2.0 * tir])[:, None] + TIR_GRADING).ravel()]
     if lobe == "TRT" and prm.ecc == 1.0:
         kinks += [theta_i_of_eta_p(prm.eta, e, theta_o) for e in trt_switch_eta_p(prm)]
-    kinks = np.concatenate(kinks)
-    return (kinks[:, None] + KINK_GRADING).ravel()
+    return np.concatenate(kinks)
 
 
 def theta_breaks(theta_o, theta_j, lam, alpha, beta, kinks=()):

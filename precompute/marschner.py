@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from .gaussians import legendre_rule
 from .params import LOBES
 
 PI = math.pi
@@ -361,7 +362,7 @@ def scattering(wi, wo, u, v, prm, lobe=None):
 
 def _gauss_legendre(a, b, n, dt):
     """Gauss-Legendre nodes and weights on [a, b] (arrays broadcast), along a new last axis."""
-    x, w = (c.astype(dt) for c in np.polynomial.legendre.leggauss(n))
+    x, w = (c.astype(dt) for c in legendre_rule(n))
     a, b = np.asarray(a, dt)[..., None], np.asarray(b, dt)[..., None]
     return 0.5 * (a + b) + 0.5 * (b - a) * x, 0.5 * (b - a) * w
 

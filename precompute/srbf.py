@@ -28,7 +28,7 @@ N_WIDTH_CANDIDATES = 10
 POWER_PENALTY = 1e4
 PEAK_FACTOR = 30.0           # bright-source texels: luminance > 30 x the map's mean luminance
 PEAK_MIN_POWER = 0.03        # a bright source carries >= 3 % of the power above that level
-SOURCE_LOBES_EVERY = 1000      # each source gets one lobe per 16 requested (at least one)
+SOURCE_LOBES_EVERY = 16      # each source gets one lobe per 16 requested (at least one)
 SUBSAMPLES = 2               # source texels are box-filtered with 2 x 2 sub-samples
 SOURCE_MARGIN = 3.0          # full-resolution source windows reach 3 fit-grid texels beyond it
 RESEED_EVERY = 25
@@ -487,13 +487,18 @@ def _box(lights: SRBFLights, t: _Target):
 def _fit_source(src: _Source, k: int, H: int, iterations: int) -> SRBFLights:
     """k lobes for one source, fitted at full resolution (λ >= half a texel, box-filtered) with its
     power preserved (§4.5 step 4, "refit that one lobe at full resolution"): the first at the
-    source's centroid with its spread as width, the others peeled off at the residual maximum."""
+    source's centroid with its spread as width, the others peeled off at the residual maximum
+    with the candidate width that removes the most residual on its own."""
     t, lam_lo = src.target, math.pi / (SUBSAMPLES * H)
     axes, lam = src.axis[None, :], np.array([src.lam])
     c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0])
+    widths = np.geomspace(lam_lo, src.lam_max, N_WIDTH_CANDIDATES)
     for _ in range(k - 1):
-        p = int(np.argmax((t.L - _design(t, axes, lam)[0].T @ c - nu) @ REC709_LUMA))
-        axes, lam = np.vstack([axes, t.centre(p)]), np.append(lam, lam_lo)
+        X = (t.L - _design(t, axes, lam)[0].T @ c - nu) * t.w[:, None]
+        xi = t.centre(int(np.argmax(X @ REC709_LUMA)))
+        g = _design(t, np.repeat(xi[None, :], len(widths), axis=0), widths)[0]
+        gain = (np.maximum(g @ X, 0.0) ** 2).sum(axis=1) / ((g * g) @ t.w)
+        axes, lam = np.vstack([axes, xi]), np.append(lam, widths[int(np.argmax(gain))])
         c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0], np.vstack([c, np.zeros(3)]))
     axes, lam = _refine(t, axes, lam, c, iterations, lam_lo, src.lam_max)
     return _final_lights(t, axes, lam, 0.0)
@@ -578,8 +583,9 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     t = _Target.of(env if env.shape == grid else env.downsample(*grid))
     groups, tau = _bright_sources(t, grid, n // 2)
     sources = _full_res_sources(env, t, groups, tau, grid)
-    per_source = max(1, min(n // SOURCE_LOBES_EVERY, n // 2 // max(1, len(sources))))
-    peaks = [_fit_source(src, per_source, env.shape[0], iterations) for src in sources]
+    extra = max(1, min(n // SOURCE_LOBES_EVERY, n // 2 // max(1, len(groups))))
+    peaks = [_fit_source(src, min(len(g), extra), env.shape[0], iterations)
+             for src, g in zip(sources, groups)]
     base = _Target.with_radiance(t.D, t.w, np.maximum(
         t.L - _window_to_grid(sources, [s.target.L for s in sources], env.shape, grid), 0.0))
     rest = _fit_part(base, _atoms(grid), n - sum(len(p) for p in peaks), iterations,

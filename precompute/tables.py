@@ -22,7 +22,7 @@ import numpy as np
 import OpenEXR
 
 from . import cache as cache_mod
-from .gaussians import wrap
+from .gaussians import legendre_rule, wrap
 from .marschner import bravais, fresnel_ext, fresnel_int, phi_of_h
 
 TABLE_VERSION = 1
@@ -81,7 +81,7 @@ def _lam_of_u(u):
 def _split_gauss_legendre(lo, hi, breaks, n):
     """Gauss-Legendre nodes/weights on [lo, hi], split at the breaks clipped into it (§8 build quadrature)."""
     pts = np.sort(np.stack([lo] + [np.clip(b, lo, hi) for b in breaks] + [hi], axis=-1), axis=-1)
-    t, w = np.polynomial.legendre.leggauss(n)
+    t, w = legendre_rule(n)
     a, b = pts[..., :-1, None], pts[..., 1:, None]
     x = 0.5 * (a + b) + 0.5 * (b - a) * t
     wx = 0.5 * (b - a) * w

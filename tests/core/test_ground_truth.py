@@ -73,7 +73,7 @@ def test_h_integral_matches_marschner_azimuthal_integral(p):
 
     ours = gt.inner_h(p, prm, theta_d, f, 64, 1024)
     theirs = marschner.azimuthal_integral(p, theta_d, f, prm, n_h=400)
-    np.testing.assert_allclose(ours, theirs, rtol=2e-6, atol=1e-12)
+    np.testing.assert_allclose(ours, theirs, rtol=3e-7, atol=1e-12)   # theirs: one GL panel, TIR edge at 1.1
 
 
 # ---------------------------------------------------------------- the SRBF integral

@@ -1,0 +1,137 @@
+"""Blender Curves -> extraction -> GPU render, end to end (background bpy, llvmpipe)."""
+import warnings
+
+import bpy
+import numpy as np
+import pytest
+
+from hair_lookdev.addon import extract, groom
+from hair_lookdev.addon.extract import ExtractionWarning
+from hair_lookdev.precompute import closed_form
+from hair_lookdev.precompute.params import HairParams
+from hair_lookdev.precompute.srbf import SRBFLights
+
+LIGHTS = SRBFLights(np.array([[0.6, -0.6, 0.52915026]]), np.array([0.5]), np.array([[2.0, 2.0, 2.0]]))
+ORTHO_VIEW = extract.look_at((0.0, -2.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def ortho(half):
+    m = np.eye(4)
+    m[0, 0] = m[1, 1] = 1.0 / half
+    m[2, 2], m[2, 3] = -0.2, -1.0                       # depth range 0 .. 10
+    return m
+
+
+def vertical_strands(xs, radius):
+    """Straight strands hanging along -Z at x = xs, y = 0 (root at z = 0.45)."""
+    points = 8
+    pos = np.zeros((len(xs), points, 3), np.float32)
+    pos[..., 0] = np.asarray(xs)[:, None]
+    pos[..., 2] = np.linspace(0.45, -0.45, points)[None]
+    offsets = np.arange(len(xs) + 1, dtype=np.int32) * points
+    return pos.reshape(-1, 3), offsets, np.full(len(xs) * points, radius, np.float32)
+
+
+def render_object(renderer, obj, prm, size=64, half=0.5):
+    dg = bpy.context.evaluated_depsgraph_get()
+    geom = extract.hair_from_object(obj, dg)
+    renderer.set_geometry(geom)
+    renderer.set_lighting(prm, LIGHTS)
+    vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(half), size)
+    return geom, renderer.render(vp, eye, size, size, pf)
+
+
+def test_each_strand_renders_with_its_own_absorption(clean_scene, renderer, tabs):
+    xs = np.linspace(-0.36, 0.36, 5)
+    pos, offsets, radius = vertical_strands(xs, 0.03)
+    sigma = np.array([[0.0, 0.0, 0.0], [0.5, 1.0, 2.0], [2.0, 1.0, 0.5], [5.0, 0.2, 0.2], [0.1, 3.0, 8.0]],
+                     np.float32)
+    obj = groom.make_curves_object("Dyed", pos, offsets, radius, attributes={"sigma_a": ('CURVE', sigma)})
+    prm = HairParams()
+    geom, images = render_object(renderer, obj, prm)
+    size = 64
+    row = size // 2
+    cols = np.round((xs + 0.5) * size - 0.5).astype(int)
+    u = geom.tangents[offsets[:-1] + 4]
+    v = geom.normals[offsets[:-1] + 4]
+    wo = np.tile([0.0, -1.0, 0.0], (len(xs), 1))
+    for t in ("TT", "TRT", "R"):
+        pixel = images[t][row, cols]
+        assert np.all(pixel[:, 3] > 0.99), "wide strands cover their pixels"
+        for k in range(len(xs)):
+            p = HairParams(sigma_a=tuple(map(float, sigma[k])))
+            ref = closed_form.shade(p, tabs, LIGHTS, u[k:k + 1], v[k:k + 1], wo[k:k + 1], (t,))[t][0]
+            np.testing.assert_allclose(pixel[k, :3] / pixel[k, 3], ref, rtol=2e-3, atol=1e-7)
+    tt = images["TT"][row, cols, :3]
+    assert tt[0, 0] > 5 * tt[3, 0] and tt[4, 2] < tt[2, 2], "absorption differs per strand"
+
+
+def test_geometry_nodes_hair_is_read_from_the_evaluated_object(clean_scene):
+    pos, offsets, radius = vertical_strands([0.0, 0.1], 0.01)
+    obj = groom.make_curves_object("GN", pos, offsets, radius)
+    ng = bpy.data.node_groups.new("Shift", 'GeometryNodeTree')
+    ng.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    ng.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    gin, gout = ng.nodes.new('NodeGroupInput'), ng.nodes.new('NodeGroupOutput')
+    move = ng.nodes.new('GeometryNodeTransform')
+    move.inputs["Translation"].default_value = (0.0, 0.0, 1.0)
+    ng.links.new(gin.outputs[0], move.inputs[0])
+    ng.links.new(move.outputs[0], gout.inputs[0])
+    obj.modifiers.new("Shift", 'NODES').node_group = ng
+    geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
+    np.testing.assert_allclose(geom.positions[:, 2], pos[:, 2] + 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("case", ["empty", "one_point", "zero_length", "nan"])
+def test_degenerate_hair_is_skipped_with_a_warning(clean_scene, renderer, case):
+    good, offsets, radius = vertical_strands([0.0], 0.02)
+    if case == "empty":
+        pos, off = np.zeros((0, 3), np.float32), np.zeros(1, np.int32)
+    elif case == "one_point":
+        pos, off = np.concatenate([good, [[0.2, 0.0, 0.0]]]), np.append(offsets, len(good) + 1)
+    elif case == "zero_length":
+        pos = np.concatenate([good, np.full((4, 3), 0.3, np.float32)])
+        off = np.append(offsets, len(good) + 4)
+    else:
+        bad = good.copy()
+        bad[3, 1] = np.nan
+        pos, off = np.concatenate([good, bad]), np.append(offsets, 2 * len(good))
+    rad = np.full(len(pos), 0.02, np.float32)
+    obj = groom.make_curves_object("Degenerate", pos, off, rad)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom, images = render_object(renderer, obj, HairParams())
+    assert any(issubclass(w.category, ExtractionWarning) for w in caught)
+    assert geom.n_curves == (0 if case == "empty" else 1)
+    for img in images.values():
+        assert np.all(np.isfinite(img)) and np.all(img >= 0.0)
+    assert (images["R"][..., 3] > 0).any() == (case != "empty")
+
+
+def test_parameter_edit_only_updates_the_uniform_buffer(clean_scene, renderer):
+    pos, offsets, radius = groom.straight_groom(200)
+    obj = groom.make_curves_object("Swatch", pos, offsets, radius)
+    render_object(renderer, obj, HairParams())
+    before = dict(vars(renderer.counters))
+    vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 32)
+    for sigma in ((0.1, 0.2, 0.3), (2.0, 2.0, 2.0), (0.0, 0.0, 0.0)):
+        renderer.set_lighting(HairParams(sigma_a=sigma, beta_R=0.1), LIGHTS)
+        renderer.render(vp, eye, 32, 32, pf)
+    after = vars(renderer.counters)
+    assert after["uniform_updates"] == before["uniform_updates"] + 3
+    assert after["frames"] == before["frames"] + 3
+    for k in ("batch_builds", "table_uploads", "shader_compiles"):
+        assert after[k] == before[k], f"a parameter edit changed {k}"
+
+
+def test_camera_matrices_from_a_blender_camera(clean_scene):
+    cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+    clean_scene.collection.objects.link(cam)
+    cam.location = (0.0, -3.0, 0.0)
+    cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    vp, eye, pf = extract.camera_view(clean_scene, cam, 64, 64)
+    np.testing.assert_allclose(eye[:3], (0.0, -3.0, 0.0), atol=1e-6)
+    centre = vp @ np.array([0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(centre[:2] / centre[3], (0.0, 0.0), atol=1e-6)
+    assert pf > 0
