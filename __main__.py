@@ -1,7 +1,7 @@
 """``python <repo> COMMAND ...``: the project's own entry point (demo, render) outside Blender's UI.
 
 Loads the repository root as the package ``hair_lookdev``, as Blender loads the extension, then hands
-the arguments to ``addon.cli``.
+the arguments to ``addon.cli``.  Tests and benchmarks reuse ``load_package``.
 """
 import importlib.util
 import os
@@ -10,7 +10,10 @@ import sys
 ROOT = os.path.dirname(os.path.abspath(__file__))
 
 
-def _load_package(name="hair_lookdev"):
+def load_package(name="hair_lookdev"):
+    """Import the repository root as package ``name`` (relative imports work as in Blender)."""
+    if name in sys.modules:
+        return sys.modules[name]
     spec = importlib.util.spec_from_file_location(
         name, os.path.join(ROOT, "__init__.py"), submodule_search_locations=[ROOT])
     module = importlib.util.module_from_spec(spec)
@@ -20,6 +23,6 @@ def _load_package(name="hair_lookdev"):
 
 
 if __name__ == "__main__":
-    _load_package()
+    load_package()
     from hair_lookdev.addon import cli
     sys.exit(cli.main(sys.argv[1:]))

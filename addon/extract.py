@@ -166,8 +166,8 @@ def _upstream(socket):
 def environment_from_world(world):
     """(EnvMap, rotation R (3, 3) with d_img = R d_world, strength) from the world's node tree.
 
-    Walks from the active World Output through Background to the first Environment Texture,
-    recording a Mapping node's rotation and the Background strength on the way (PLATFORM §5.1).
+    Walks from the active World Output through Background to the first Environment Texture, recording
+    the Background strength on the way and the rotation of a Mapping node on its Vector input (§5.1).
     """
     if world is None or world.node_tree is None:
         raise ValueError("the scene has no world node tree: add a world with an Environment Texture")
@@ -175,21 +175,22 @@ def environment_from_world(world):
     out = next((n for n in outputs if n.is_active_output), outputs[0] if outputs else None)
     if out is None:
         raise ValueError("the world has no World Output node")
-    strength, rotation, node = 1.0, np.eye(3), _upstream(out.inputs["Surface"])
+    strength, node = 1.0, _upstream(out.inputs["Surface"])
     while node is not None and node.bl_idname != 'ShaderNodeTexEnvironment':
         if node.bl_idname == 'ShaderNodeBackground':
             strength *= float(node.inputs["Strength"].default_value)
             node = _upstream(node.inputs["Color"])
-        elif node.bl_idname == 'ShaderNodeMapping':
-            from mathutils import Euler
-            rotation = np.array(Euler(node.inputs["Rotation"].default_value, 'XYZ').to_matrix()) @ rotation
-            node = _upstream(node.inputs["Vector"])
         else:
             inputs = [i for i in node.inputs if i.is_linked]
             node = _upstream(inputs[0]) if inputs else None
     if node is None or node.image is None:
         raise ValueError("no Environment Texture with an image feeds the world output: "
                          "connect an HDRI through Background")
+    rotation = np.eye(3)
+    mapping = _upstream(node.inputs["Vector"])
+    if mapping is not None and mapping.bl_idname == 'ShaderNodeMapping':
+        from mathutils import Euler
+        rotation = np.array(Euler(mapping.inputs["Rotation"].default_value, 'XYZ').to_matrix())
     img = node.image
     w, h = img.size
     if w == 0 or h == 0:

@@ -1,20 +1,14 @@
 """Shared bench plumbing: load the repository as the package ``hair_lookdev``; write tables atomically."""
-import importlib.util
 import os
-import sys
+import runpy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "bench", "results")
 
 
 def load_package(name="hair_lookdev"):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            name, os.path.join(ROOT, "__init__.py"), submodule_search_locations=[ROOT])
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    """The repository root as package ``name``, through the loader in the root ``__main__.py``."""
+    return runpy.run_path(os.path.join(ROOT, "__main__.py"))["load_package"](name)
 
 
 def markdown_table(header, rows):

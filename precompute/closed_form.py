@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 from . import marschner
-from .gaussians import (circ_integral_kappa, circ_product, i0e, linear_quadrature, wrap,
-                        width_from_energy)
+from .gaussians import (circ_integral_kappa, circ_product, circ_product_factor, linear_quadrature,
+                        width_from_energy, wrap)
 from .params import LOBES
 
 SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -71,7 +71,7 @@ def srbf_azimuthal_kappa(lam_j, cos_theta_i, cos_theta_j):
 
 def circular_lobe_against_srbf(a, mu, kappa, phi_o, phi_j, kappa_p):
     """§5.3: int a g^c(phi_i; phi_o - mu, kappa) g^c(phi_i; phi_j, kappa') dphi_i = a 2pi e^l I0e(kappa3)."""
-    ell, _, kappa3 = circ_product(phi_o - mu, kappa, phi_j, kappa_p)
+    ell, kappa3 = circ_product_factor(phi_o - mu - phi_j, kappa, kappa_p)
     return a * np.exp(ell) * circ_integral_kappa(kappa3)
 
 

@@ -98,13 +98,20 @@ def gauss_product(mu1, lam1, mu2, lam2):
 
 
 @_elementwise
-def circ_product(mu1, kap1, mu2, kap2):
-    """§3.6 cancellation-free log form, sharpness kap = 2/lam^2: returns (ell = log b <= 0, mu3, kap3)."""
+def circ_product_factor(delta, kap1, kap2):
+    """§3.6 cancellation-free log factor and sharpness of g^c(mu1, kap1) g^c(mu2, kap2), delta = mu1 - mu2:
+    returns (ell = log b <= 0, kap3); the centre is not needed for the integral 2pi e^ell I0e(kap3)."""
     _require(~((kap1 < 0) | (kap2 < 0)), "circ_product: sharpness must be >= 0; pass kap = 2/lam^2")
-    half = 0.5 * (mu1 - mu2)
+    half = 0.5 * delta
     kap3 = np.sqrt(np.square(kap1 - kap2) + 4.0 * kap1 * kap2 * np.square(np.cos(half)))
     denom = np.maximum(kap1 + kap2 + kap3, np.finfo(kap3.dtype).tiny)   # 0 only for two uniform lobes
-    ell = -4.0 * kap1 * kap2 * np.square(np.sin(half)) / denom
+    return -4.0 * kap1 * kap2 * np.square(np.sin(half)) / denom, kap3
+
+
+@_elementwise
+def circ_product(mu1, kap1, mu2, kap2):
+    """§3.6 cancellation-free log form, sharpness kap = 2/lam^2: returns (ell = log b <= 0, mu3, kap3)."""
+    ell, kap3 = circ_product_factor(mu1 - mu2, kap1, kap2)
     mu3 = np.arctan2(kap1 * np.sin(mu1) + kap2 * np.sin(mu2), kap1 * np.cos(mu1) + kap2 * np.cos(mu2))
     return ell, mu3, kap3
 

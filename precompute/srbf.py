@@ -1,15 +1,22 @@
 """SRBF lights: the spherical Gaussian kernel, the light set, and the environment-map fit
 (ALGORITHM.md §4.1, §4.4, §4.5; VALIDATION.md §6).
 
-The fit is deterministic numpy (no scipy): greedy peel-off, then variable projection — Adam on the
-axes and log-widths, with the amplitudes re-solved by Lawson–Hanson NNLS at every step — then a
-final NNLS.  The returned light count may be smaller than requested: lobes whose combined power is
-below ``drop_fraction`` of the total are dropped (§4.5 step 5), strongest lights come first.
+The fit is deterministic numpy (no scipy), in linear radiance under solid-angle weights:
+1. compact bright sources (suns, lamps) found on the 128x64 fit grid are peeled off and each gets
+   its own lobe(s), fitted at full resolution with box-filtered texels (sharp suns);
+2. the rest of the map (the sources clipped at the level τ) is fitted on the fit grid by
+   matching-pursuit peel-off, then variable projection: Adam on the axes and log-widths with the
+   amplitudes re-solved by Lawson–Hanson NNLS at every step, then a final NNLS.
+Every part keeps its own power (a penalty on ∫fit - ∫map), so an under-resolved source cannot
+pull the light of the sky into itself.  The returned light count may be smaller than requested:
+the weakest lobes are dropped while their combined power stays below ``drop_fraction`` (§4.5
+step 5).  Lights come strongest first.
 """
 from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 import os
 import time
@@ -25,13 +32,14 @@ FIT_VERSION = 1
 LAMBDA_MAX = 1.5
 MAX_LIGHTS = 128
 N_WIDTH_CANDIDATES = 10
-POWER_PENALTY = 1e4
+POWER_PENALTY = 1e4          # weight of the power penalty relative to the Gram trace
 PEAK_FACTOR = 30.0           # bright-source texels: luminance > 30 x the map's mean luminance
-PEAK_MIN_POWER = 0.03        # a bright source carries >= 3 % of the power above that level
-SOURCE_LOBES_EVERY = 16      # each source gets one lobe per 16 requested (at least one)
+PEAK_MIN_POWER = 0.015       # a bright source carries >= 1.5 % of the power above that level
+SOURCE_LOBES_EVERY = 16      # an extended source gets one lobe per 16 requested (at least one)
+TEXELS_PER_SOURCE_LOBE = 4   # ... and at most 1 + (its fit-grid texels) / 4
 SUBSAMPLES = 2               # source texels are box-filtered with 2 x 2 sub-samples
-SOURCE_MARGIN = 3.0          # full-resolution source windows reach 3 fit-grid texels beyond it
-RESEED_EVERY = 25
+SOURCE_MARGIN = 1.0          # source windows reach >= 1 fit-grid texel (or 3 spreads) beyond it
+RESEED_EVERY = 25            # Adam steps between re-seeds of lobes that NNLS switched off
 AXIS_STEP = 0.5              # initial Adam step of the axes, in fit-grid texels
 LOG_WIDTH_STEP = 0.1         # initial Adam step of ln λ
 
@@ -202,17 +210,15 @@ LOG_FLOOR = 200.0
 
 
 def _design(t: _Target, axes, lam):
-    """(Ḡ (N, P) texel means, G (N, P*ss) and |d - ξ|² (N, P*ss) at the sub-samples), with
-    |d - ξ|² = 2 - 2 d·ξ for unit vectors in float64 (§4.1)."""
-    dist2 = np.maximum(2.0 - 2.0 * (axes @ t.D.T), 0.0)
-    G = _floored_exp(dist2 / (lam * lam)[:, None])
+    """(Ḡ (N, P) texel means, G (N, P*ss) and ln G (N, P*ss) at the sub-samples), with
+    ln G = -|d - ξ|²/λ² = (2/λ²)(d·ξ - 1) for unit vectors in float64 (§4.1), floored."""
+    log_g = axes @ t.D.T
+    log_g -= 1.0
+    log_g *= (2.0 / (lam * lam))[:, None]
+    np.clip(log_g, -LOG_FLOOR, 0.0, out=log_g)
+    G = np.exp(log_g)
     box = G if t.ss == 1 else G.reshape(len(lam), -1, t.ss).mean(axis=2)
-    return box, G, dist2
-
-
-def _floored_exp(x):
-    """exp(-x) floored at e^-LOG_FLOOR (see LOG_FLOOR)."""
-    return np.exp(-np.minimum(x, LOG_FLOOR))
+    return box, G, log_g
 
 
 def _solve_amplitudes(t: _Target, G, c0=None):
@@ -261,8 +267,8 @@ class _Atoms:
         cos_dphi = np.cos(2.0 * np.pi * np.arange(w) / w)
         dot = (np.sin(theta)[:, None, None] * np.sin(theta)[None, :, None] * cos_dphi
                + (np.cos(theta)[:, None] * np.cos(theta)[None, :])[:, :, None])
-        dist2 = np.maximum(2.0 - 2.0 * dot, 0.0)                                # (row_j, row, Δc)
-        K = _floored_exp(dist2[None] / (self.widths ** 2)[:, None, None, None])  # (λ, row_j, row, Δc)
+        dist2 = np.maximum(2.0 - 2.0 * dot, 0.0)                  # (row_j, row, Δc) -> K (λ, ...)
+        K = np.exp(-np.minimum(dist2[None] / (self.widths ** 2)[:, None, None, None], LOG_FLOOR))
         self.norm = np.einsum("ljrc,r->lj", K * K, texel_solid_angles(h, w)[:, 0])  # <g, g>_w
         self.K_hat = _float32_flushed(np.fft.rfft(K, axis=-1).real.transpose(0, 3, 1, 2))
 
@@ -307,7 +313,7 @@ def _refine(t: _Target, axes, lam, c, iterations: int, lam_lo: float, lam_hi: fl
     moments = np.zeros((4, n, 3))                # Adam m, v of the axes; of log λ (in column 0)
     best = (np.inf, axes, s)
     for it in range(iterations + 1):
-        box, G, dist2 = _design(t, axes, np.exp(s))
+        box, G, log_g = _design(t, axes, np.exp(s))
         c, nu = _solve_amplitudes(t, box, c)
         R = t.L - box.T @ c
         E = t.energy(R) * scale
@@ -327,7 +333,7 @@ def _refine(t: _Target, axes, lam, c, iterations: int, lam_lo: float, lam_hi: fl
         inv = np.exp(-2.0 * s)
         gx = -4.0 * inv[:, None] * (M @ t.D)
         gx -= np.sum(gx * axes, axis=1, keepdims=True) * axes
-        gs = -4.0 * inv * np.einsum("np,np->n", M, dist2)
+        gs = 4.0 * np.einsum("np,np->n", M, log_g)
         decay = 0.5 * (1.0 + math.cos(math.pi * it / iterations))
         step_x = _adam(moments[0], moments[1], gx, it)
         step_s = _adam(moments[2], moments[3], np.repeat(gs[:, None], 3, axis=1), it)[:, 0]
@@ -563,14 +569,15 @@ def _check_settings(n_lights, fit_height, iterations, drop_fraction):
         raise FitError(f"drop_fraction={drop_fraction!r}: use a power fraction in [0, 0.1)")
 
 
-def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 150,
+def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 100,
              drop_fraction: float = 0.005):
     """Fit N SRBF lights to an environment (EnvMap, (H, W, 3|4) array, or EXR path) (§4.5).
 
     -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
     (fit_height, 2 fit_height); λmin is one fit-grid texel (π/fit_height ≈ 0.05 at 128x64).
     Compact bright sources (suns, lamps; at most n // 2) are peeled off first: each one's light
-    above a level τ gets max(1, n // 16) lobes (at most n // 2 in all) fitted at full resolution;
+    above a level τ gets 1 to max(1, n // 16) lobes (1 + its texels / 4, at most n // 2 in all),
+    fitted at full resolution;
     the rest of the map (sources clipped at τ) gets the other lobes on the fit grid.  Every part is fitted in linear radiance with its
     own power preserved, so an under-resolved source cannot pull the light of the sky or of other
     sources into itself.  len(lights) <= n_lights: negligible lobes are dropped.
@@ -584,47 +591,66 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     groups, tau = _bright_sources(t, grid, n // 2)
     sources = _full_res_sources(env, t, groups, tau, grid)
     extra = max(1, min(n // SOURCE_LOBES_EVERY, n // 2 // max(1, len(groups))))
-    peaks = [_fit_source(src, min(len(g), extra), env.shape[0], iterations)
+    peaks = [_fit_source(src, min(1 + len(g) // TEXELS_PER_SOURCE_LOBE, extra), env.shape[0],
+                         iterations // 2)
              for src, g in zip(sources, groups)]
-    base = _Target.with_radiance(t.D, t.w, np.maximum(
-        t.L - _window_to_grid(sources, [s.target.L for s in sources], env.shape, grid), 0.0))
+    F_src = _window_to_grid(sources, [_box(p, s.target) for p, s in zip(peaks, sources)],
+                            env.shape, grid)
+    base = _Target.with_radiance(t.D, t.w, t.L - F_src)
     rest = _fit_part(base, _atoms(grid), n - sum(len(p) for p in peaks), iterations,
                      drop_fraction * float(t.power.sum()))
     lights = _strongest_first(peaks + [rest])
-    F = rest.radiance(t.D) + _window_to_grid(
-        sources, [_box(p, s.target) for p, s in zip(peaks, sources)], env.shape, grid)
+    F = rest.radiance(t.D) + F_src
     return lights, _report(t, F, lights, n, grid, time.perf_counter() - t0)
 
 
 # ---------------------------------------------------------------- cache
 
 def cache_path(envmap, n_lights: int, cache=None, **settings) -> str:
-    """Cache file of a fit: content hash of the sanitised radiance + n_lights + settings + FIT_VERSION."""
-    env = _as_envmap(envmap)
-    return os.path.join(_cache.cache_dir(cache), f"srbf_{_cache_key(env, n_lights, settings)[:40]}.npz")
+    """Cache file of a fit, named by the content hash of the sanitised radiance, n_lights, the full
+    fit settings and FIT_VERSION, in cache.cache_dir(cache)."""
+    return _cache_file(cache, _cache_key(_as_envmap(envmap), n_lights, settings))
+
+
+def _cache_file(cache, key) -> str:
+    return os.path.join(_cache.cache_dir(cache), f"srbf_{key[:40]}.npz")
 
 
 def _cache_key(env: EnvMap, n_lights, settings) -> str:
-    return _cache.content_hash(FIT_VERSION, env.radiance, int(n_lights), sorted(settings.items()))
+    """Hash of everything a fit depends on; settings are completed with fit_srbf's defaults."""
+    defaults = {k: p.default for k, p in inspect.signature(fit_srbf).parameters.items()
+                if p.kind is p.KEYWORD_ONLY}
+    unknown = set(settings) - set(defaults)
+    if unknown:
+        raise FitError(f"unknown fit settings {sorted(unknown)}: use {sorted(defaults)}")
+    full = sorted({**defaults, **settings}.items())
+    return _cache.content_hash(FIT_VERSION, env.radiance, int(n_lights), full)
 
 
 def fit_srbf_cached(envmap, n_lights: int, cache=None, **settings):
-    """fit_srbf through the fit cache; a missing, stale or corrupt cache file is refitted and
-    overwritten atomically.  -> (SRBFLights, FitReport with cache_hit)."""
+    """fit_srbf through the fit cache (§9 schedule: refit only when the environment changes).
+
+    A missing, stale or corrupt cache file is refitted and overwritten atomically; an unusable
+    cache folder only costs a warning.  -> (SRBFLights, FitReport with cache_hit).
+    """
     t0 = time.perf_counter()
     env = _as_envmap(envmap)
     key = _cache_key(env, n_lights, settings)
-    path = cache_path(env, n_lights, cache, **settings)
+    try:
+        path = _cache_file(cache, key)
+    except _cache.CacheError as e:
+        warnings.warn(f"{e} The SRBF fit is not cached.", RuntimeWarning, stacklevel=2)
+        return fit_srbf(env, n_lights, **settings)
     hit = _read_cache(path, key)
     if hit is not None:
-        lights, fields = hit
-        return lights, dataclasses.replace(fields, seconds=time.perf_counter() - t0, cache_hit=True)
+        lights, report = hit
+        return lights, dataclasses.replace(report, seconds=time.perf_counter() - t0, cache_hit=True)
     lights, report = fit_srbf(env, n_lights, **settings)
     try:
         _write_cache(path, key, lights, report)
     except OSError as e:
-        warnings.warn(f"SRBF fit cache not written ({e}); the fit is used uncached", RuntimeWarning,
-                      stacklevel=2)
+        warnings.warn(f"SRBF fit cache not written ({e}); the fit is used uncached",
+                      RuntimeWarning, stacklevel=2)
     return lights, dataclasses.replace(report, seconds=time.perf_counter() - t0)
 
 

@@ -26,16 +26,21 @@ float gauss(float x, float mu, float lam)
   return exp(-z * z);
 }
 
-/* §3.6 cancellation-free circular product in sharpness form: (ell = log b, mu3, kappa3) */
+/* §3.6 cancellation-free log factor and sharpness of a circular product, delta = mu1 - mu2: (ell, kappa3) */
+vec2 circ_product_factor(float delta, float kap1, float kap2)
+{
+  float c = cos(0.5 * delta);
+  float s = sin(0.5 * delta);
+  float kap3 = sqrt((kap1 - kap2) * (kap1 - kap2) + 4.0 * kap1 * kap2 * c * c);
+  return vec2(-4.0 * kap1 * kap2 * s * s / max(kap1 + kap2 + kap3, 1.0e-37), kap3);
+}
+
+/* §3.6: (ell = log b, mu3, kappa3) of g^c(mu1, kap1) g^c(mu2, kap2) */
 vec3 circ_product(float mu1, float kap1, float mu2, float kap2)
 {
-  float half_d = 0.5 * (mu1 - mu2);
-  float c = cos(half_d);
-  float s = sin(half_d);
-  float kap3 = sqrt((kap1 - kap2) * (kap1 - kap2) + 4.0 * kap1 * kap2 * c * c);
-  float ell = -4.0 * kap1 * kap2 * s * s / max(kap1 + kap2 + kap3, 1.0e-37);
+  vec2 f = circ_product_factor(mu1 - mu2, kap1, kap2);
   float mu3 = atan(kap1 * sin(mu1) + kap2 * sin(mu2), kap1 * cos(mu1) + kap2 * cos(mu2));
-  return vec3(ell, mu3, kap3);
+  return vec3(f.x, mu3, f.y);
 }
 
 /* §3.5: exp(-kappa) I0(kappa), A&S 9.8.1 (kappa < 3.75) and 9.8.2 */

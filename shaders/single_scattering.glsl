@@ -61,8 +61,8 @@ float srbf_azimuthal_kappa(float lam_j, float cos_theta_i, float cos_theta_j)
 /* §5.3: int a g^c(phi_i; phi_o - mu, kappa) g^c(phi_i; phi_j, kappa') dphi_i */
 float circular_lobe_against_srbf(float a, float mu, float kappa, float phi_o, float phi_j, float kappa_p)
 {
-  vec3 prod = circ_product(phi_o - mu, kappa, phi_j, kappa_p);
-  return a * exp(prod.x) * circ_integral_kappa(prod.z);
+  vec2 prod = circ_product_factor(phi_o - mu - phi_j, kappa, kappa_p);
+  return a * exp(prod.x) * circ_integral_kappa(prod.y);
 }
 
 /* §2.5: sigma' = sigma_a / cos(theta_t) */

@@ -2,9 +2,8 @@
 
 No bpy here: tests under tests/core never import it.  Blender tests live under tests/blender.
 """
-import importlib.util
 import os
-import sys
+import runpy
 import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -17,16 +16,10 @@ os.environ.setdefault("MESA_SHADER_CACHE_DIR", os.path.join(ROOT, ".cache", "mes
 os.environ.setdefault("HAIR_LOOKDEV_CACHE", tempfile.mkdtemp(prefix="hl_cache_"))
 
 
-def _load_package():
-    if PACKAGE in sys.modules:
-        return sys.modules[PACKAGE]
-    spec = importlib.util.spec_from_file_location(
-        PACKAGE, os.path.join(ROOT, "__init__.py"), submodule_search_locations=[ROOT])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[PACKAGE] = module
-    spec.loader.exec_module(module)
-    return module
+def load_package(name="hair_lookdev"):
+    """The repository root as package ``name``, through the loader in the root ``__main__.py``."""
+    return runpy.run_path(os.path.join(ROOT, "__main__.py"))["load_package"](name)
 
 
-_load_package()
+load_package(PACKAGE)
 

@@ -20,3 +20,15 @@ def bundled_hdri_dir():
 
 def hdri_path(name):
     return os.path.join(bundled_hdri_dir(), name + ".exr")
+
+
+def groom_like_frames(n=48, seed=3):
+    """Hair frames (u, v, wo) as in a groom: strands hanging within 50 degrees of -Z, views near the horizon."""
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    tilt, az = rng.uniform(0.0, np.radians(50.0), n), rng.uniform(0.0, 2 * np.pi, n)
+    u = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), -np.cos(tilt)], -1)
+    el, vaz = rng.uniform(-0.35, 0.35, n), rng.uniform(0.0, 2 * np.pi, n)
+    wo = np.stack([np.cos(el) * np.cos(vaz), np.cos(el) * np.sin(vaz), np.sin(el)], -1)
+    v = np.cross(u, rng.normal(size=(n, 3)))
+    return u, v / np.linalg.norm(v, axis=-1, keepdims=True), wo

@@ -135,3 +135,32 @@ def test_camera_matrices_from_a_blender_camera(clean_scene):
     centre = vp @ np.array([0.0, 0.0, 0.0, 1.0])
     np.testing.assert_allclose(centre[:2] / centre[3], (0.0, 0.0), atol=1e-6)
     assert pf > 0
+
+
+def test_environment_from_world_with_mapping_and_strength(clean_scene):
+    import support
+    from hair_lookdev.precompute import envmap
+    world = bpy.data.worlds.new("W")
+    world.use_nodes = True
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    tex = nodes.new('ShaderNodeTexEnvironment')
+    tex.image = bpy.data.images.load(support.hdri_path("city"))
+    mapping = nodes.new('ShaderNodeMapping')
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, np.pi / 2)
+    links.new(nodes.new('ShaderNodeTexCoord').outputs["Generated"], mapping.inputs["Vector"])
+    links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+    links.new(tex.outputs["Color"], nodes["Background"].inputs["Color"])
+    nodes["Background"].inputs["Strength"].default_value = 2.5
+    clean_scene.world = world
+    env, rotation, strength = extract.environment_from_world(world)
+    assert strength == pytest.approx(2.5)
+    np.testing.assert_allclose(rotation, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-6)
+    reference = envmap.EnvMap.from_file(support.hdri_path("city"))
+    np.testing.assert_allclose(env.radiance, reference.radiance, rtol=2e-3, atol=1e-3)   # bpy vs OpenEXR reader
+
+
+def test_world_without_an_environment_texture_is_a_clear_error(clean_scene):
+    world = bpy.data.worlds.new("Plain")
+    world.use_nodes = True
+    with pytest.raises(ValueError, match="Environment Texture"):
+        extract.environment_from_world(world)

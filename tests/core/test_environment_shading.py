@@ -16,20 +16,9 @@ PRM = HairParams()
 CLAIM_MAPS = ("courtyard", "city")          # sky-dominated / sun-and-sky maps where the claim is asserted
 
 
-def unit(x):
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
-
-
 @pytest.fixture(scope="module")
 def frames():
-    rng = np.random.default_rng(3)
-    n = 48
-    tilt, az = rng.uniform(0.0, np.radians(50.0), n), rng.uniform(0.0, 2 * np.pi, n)
-    u = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), -np.cos(tilt)], -1)
-    el, vaz = rng.uniform(-0.35, 0.35, n), rng.uniform(0.0, 2 * np.pi, n)
-    wo = np.stack([np.cos(el) * np.cos(vaz), np.cos(el) * np.sin(vaz), np.sin(el)], -1)
-    v = unit(np.cross(u, unit(rng.normal(size=(n, 3)))))
-    return u, v, wo
+    return support.groom_like_frames()
 
 
 @pytest.fixture(scope="module")

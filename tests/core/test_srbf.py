@@ -1,0 +1,280 @@
+"""SRBF lights and the environment fit (ALGORITHM.md §4, §15 "SRBF lighting"; VALIDATION.md §6).
+
+The bundled-HDRI fits (8 maps x N in {8, 16, 32, 64}) are made once per session and cached under
+.cache/ keyed by the source of precompute/ (any code change refits).
+"""
+import hashlib
+import math
+import os
+
+import numpy as np
+import pytest
+from scipy import integrate, optimize
+from scipy.spatial.transform import Rotation
+
+import support
+from hair_lookdev.precompute import envmap, srbf
+from hair_lookdev.precompute.envmap import EnvMap
+from hair_lookdev.precompute.srbf import SRBFLights
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+RNG = np.random.default_rng(11)
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+N_TABLE = (8, 16, 32, 64)
+TEXEL = math.pi / 64                       # one texel of the 128x64 fit grid
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _gc(d, lam):
+    """Circular Gaussian g^c = exp(-4 sin²(d/2)/λ²), written independently of the package."""
+    return np.exp(-4.0 * np.sin(d / 2.0) ** 2 / lam ** 2)
+
+
+def _integral(lam):
+    return math.pi * lam ** 2 * (1.0 - math.exp(-4.0 / lam ** 2))
+
+
+# ---------------------------------------------------------------- kernel identities §4.1, §4.2
+
+def test_separation_in_hair_frame_is_exact():
+    n = 20000
+    u = _unit(RNG.normal(size=(n, 3)))
+    v = _unit(np.cross(u, RNG.normal(size=(n, 3))))
+    w = np.cross(u, v)
+    lam = np.exp(RNG.uniform(math.log(0.01), math.log(1.5), n))
+    xi = _unit(RNG.normal(size=(n, 3)))
+    omega = _unit(xi + RNG.normal(size=(n, 3)) * lam[:, None] * RNG.uniform(0, 1.5, (n, 1)))
+
+    def angles(d):
+        return (np.arcsin(np.clip(np.sum(d * u, -1), -1, 1)),
+                np.arctan2(np.sum(d * w, -1), np.sum(d * v, -1)))
+
+    th, ph = angles(omega)
+    thj, phj = angles(xi)
+    keep = (np.abs(th) < 1.5) & (np.abs(thj) < 1.5)
+    lam_p = lam / np.sqrt(np.cos(th) * np.cos(thj))
+    separated = _gc(th - thj, lam) * _gc(ph - phj, lam_p)
+    G = srbf.srbf(omega, xi, lam)
+    assert (G[keep] > 1e-6).mean() > 0.5                       # most samples are inside the lobe
+    assert np.abs(G - separated)[keep].max() < 1e-12
+
+
+@pytest.mark.parametrize("lam", [0.01, 0.05, 0.3, 0.8, 1.5])
+def test_integral_matches_quadrature(lam):
+    f = lambda g: 2 * math.pi * math.sin(g) * float(                       # noqa: E731
+        srbf.srbf(np.array([math.sin(g), 0.0, math.cos(g)]), np.array([0.0, 0.0, 1.0]), lam))
+    value = sum(integrate.quad(f, a, b, epsabs=1e-14, epsrel=1e-12, limit=200)[0]
+                for a, b in [(0, min(10 * lam, math.pi)), (min(10 * lam, math.pi), math.pi)])
+    assert float(srbf.srbf_integral(lam)) == pytest.approx(value, rel=1e-6)
+    assert float(srbf.srbf_integral(lam)) == pytest.approx(_integral(lam), rel=1e-12)
+
+
+def test_srbf_keeps_float32():
+    d = np.array([[0.0, 0.0, 1.0]], np.float32)
+    assert srbf.srbf(d, d, np.float32(0.01)).dtype == np.float32
+
+
+# ---------------------------------------------------------------- light set: rotation, strength
+
+def _random_lights(n=6):
+    return SRBFLights(_unit(RNG.normal(size=(n, 3))), RNG.uniform(0.05, 1.0, n),
+                      RNG.uniform(0.0, 5.0, (n, 3)))
+
+
+def test_mapping_rotation_maps_axes_by_R_transpose():
+    """Blender's Mapping (POINT) looks up d_img = R d_world, so ξ_world = Rᵀ ξ_img (§4.4)."""
+    lights = _random_lights()
+    R = Rotation.from_euler("xyz", [0.3, -1.1, 2.4]).as_matrix()       # Euler 'XYZ'.to_matrix()
+    world = lights.rotated(R)
+    assert np.allclose(world.axes, (R.T @ lights.axes.T).T, atol=1e-14)
+    d_world = _unit(RNG.normal(size=(500, 3)))
+    assert np.allclose(world.radiance(d_world), lights.radiance(d_world @ R.T), rtol=1e-10)
+    assert np.allclose(world.power(), lights.power()) and world.lam is lights.lam
+
+
+def test_strength_scales_amplitudes_only():
+    lights = _random_lights()
+    assert np.allclose(lights.scaled(2.5).amp, 2.5 * lights.amp)
+    assert np.allclose(lights.scaled([1, 2, 3]).amp, lights.amp * [1, 2, 3])
+    assert lights.scaled(2.5).axes is lights.axes
+    assert np.allclose(lights.power(), [sum(a * _integral(l) for a, l in zip(lights.amp[:, c],
+                                                                            lights.lam))
+                                        for c in range(3)])
+
+
+# ---------------------------------------------------------------- NNLS
+
+@pytest.mark.parametrize("seed", range(5))
+def test_nnls_matches_scipy(seed):
+    rng = np.random.default_rng(seed)
+    M = rng.normal(size=(80, 25)) + 0.5 * rng.normal(size=(1, 25))
+    y = rng.normal(size=80)
+    ref, _ = optimize.nnls(M, y)
+    cold = srbf.nnls_gram(M.T @ M, M.T @ y)
+    warm = srbf.nnls_gram(M.T @ M, M.T @ y, np.abs(rng.normal(size=25)))
+    assert np.abs(cold - ref).max() < 1e-9 and np.abs(warm - ref).max() < 1e-9
+
+
+# ---------------------------------------------------------------- synthetic recovery
+
+def test_synthetic_recovery():
+    """A map made of K known SGs is fitted back with K lobes (VALIDATION §6)."""
+    axes = _unit(np.array([[0.3, 0.2, 0.93], [-0.7, 0.6, 0.2], [0.5, -0.8, -0.3],
+                           [-0.2, -0.3, -0.93]]))
+    lam = np.array([0.25, 0.4, 0.6, 0.3])
+    amp = RNG.uniform(1.0, 3.0, (4, 3))
+    img = SRBFLights(axes, lam, amp).radiance(envmap.texel_directions(64, 128))
+    lights, report = srbf.fit_srbf(img, 4, iterations=200)
+    assert len(lights) == 4 and report.rel_l2 < 1e-3
+    for a in axes:
+        assert np.degrees(np.arccos(min(1.0, (lights.axes @ a).max()))) < 0.5
+    assert np.allclose(np.sort(lights.lam), np.sort(lam), rtol=1e-3)
+    assert report.power_ratio == pytest.approx(1.0, abs=1e-3)
+
+
+def test_fit_is_deterministic():
+    env = EnvMap.from_file(support.hdri_path("studio"))
+    a, _ = srbf.fit_srbf(env, 10, iterations=30)
+    b, _ = srbf.fit_srbf(env, 10, iterations=30)
+    for k in ("axes", "lam", "amp"):
+        assert getattr(a, k).tobytes() == getattr(b, k).tobytes()
+
+
+def test_fit_returns_unit_axes_non_negative_amplitudes_at_most_n():
+    env = EnvMap.from_file(support.hdri_path("sunrise"))
+    for n in (1, 2, 5):
+        lights, report = srbf.fit_srbf(env, n, iterations=20)
+        assert 1 <= len(lights) <= n and report.n_lights == len(lights)
+        assert np.allclose(np.linalg.norm(lights.axes, axis=1), 1.0)
+        assert (lights.amp >= 0).all() and (lights.lam > 0).all() and (lights.lam <= 1.5).all()
+        assert np.all(np.diff(lights.amp.sum(axis=1) * srbf.srbf_integral(lights.lam)) <= 0)
+
+
+@pytest.mark.parametrize("n", [0, 129, 2.5, "8"])
+def test_fit_rejects_bad_light_counts(n):
+    with pytest.raises(srbf.FitError, match="n_lights"):
+        srbf.fit_srbf(np.ones((8, 16, 3), np.float32), n)
+
+
+def test_fit_rejects_bad_settings():
+    with pytest.raises(srbf.FitError, match="fit_height"):
+        srbf.fit_srbf(np.ones((8, 16, 3), np.float32), 4, fit_height=3)
+    with pytest.raises(srbf.FitError, match="unknown fit settings"):
+        srbf.fit_srbf_cached(np.ones((8, 16, 3), np.float32), 4, colour="red")
+
+
+# ---------------------------------------------------------------- cache
+
+def test_cache_hit_corrupt_and_stale(tmp_path):
+    env = EnvMap.from_file(support.hdri_path("courtyard"))
+    first, r1 = srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)
+    again, r2 = srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)
+    assert not r1.cache_hit and r2.cache_hit and r2.rel_l2 == r1.rel_l2
+    assert again.amp.tobytes() == first.amp.tobytes()
+    path = srbf.cache_path(env, 6, cache=str(tmp_path), iterations=10)
+    assert os.path.isfile(path) and len(os.listdir(tmp_path)) == 1      # atomic: no temp left
+
+    with open(path, "wb") as f:                                         # corrupt -> refit
+        f.write(b"PK\x03\x04 garbage")
+    lights, r3 = srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)
+    assert not r3.cache_hit and lights.amp.tobytes() == first.amp.tobytes()
+    assert srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)[1].cache_hit
+
+    with np.load(path) as z:                                            # stale version -> refit
+        fields = dict(z)
+    fields["version"] = np.array(srbf.FIT_VERSION - 1)
+    with open(path, "wb") as f:
+        np.savez(f, **fields)
+    assert not srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)[1].cache_hit
+    assert srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)[1].cache_hit
+
+    other = srbf.cache_path(env, 7, cache=str(tmp_path), iterations=10)
+    assert other != path != srbf.cache_path(env, 6, cache=str(tmp_path), iterations=11)
+    assert srbf.cache_path(env, 6, cache=str(tmp_path)) == srbf.cache_path(
+        env, 6, cache=str(tmp_path), iterations=100)                    # defaults are completed
+
+
+def test_cache_key_follows_content():
+    img = RNG.uniform(0.5, 1.5, (16, 32, 3)).astype(np.float32)
+    a = srbf.cache_path(img, 4)
+    img2 = img.copy()
+    img2[3, 4, 1] += 0.25
+    assert srbf.cache_path(img2, 4) != a and srbf.cache_path(img.copy(), 4) == a
+
+
+# ---------------------------------------------------------------- bundled HDRIs
+
+def _source_hash():
+    h = hashlib.sha256()
+    for name in ("envmap.py", "srbf.py", "cache.py"):
+        h.update(open(os.path.join(ROOT, "precompute", name), "rb").read())
+    return h.hexdigest()[:16]
+
+
+@pytest.fixture(scope="module")
+def hdri_fits():
+    cache = os.path.join(ROOT, ".cache", "srbf_test_fits", _source_hash())
+    fits = {}
+    for name in support.HDRI_NAMES:
+        env = EnvMap.from_file(support.hdri_path(name))
+        fits[name] = (env, {n: srbf.fit_srbf_cached(env, n, cache=cache) for n in N_TABLE})
+    print("\nSRBF fit of the bundled HDRIs (128x64 grid): rel-L2 / log-RMSE / power ratio / s")
+    print("map        " + "".join(f"{'N=%d' % n:>27}" for n in N_TABLE))
+    for name, (_, by_n) in fits.items():
+        print(f"{name:10s} " + "".join(f"  {r.rel_l2:.4f} {r.log_rmse:.3f} {r.power_ratio:.3f}"
+                                       f" {r.seconds:4.1f}" for _, r in by_n.values()))
+    return fits
+
+
+def _brightest_fit_texels(env, within=0.05):
+    """Directions of the 128x64 texels (8x8 blocks, solid-angle weights) whose luminance is within
+    5 % of the brightest: one texel on sun maps, the plateau of the open sky on courtyard."""
+    h, w = env.radiance.shape[:2]
+    z = np.cos(np.pi * np.arange(h + 1) / h)
+    omega = (z[:-1] - z[1:])[:, None, None]
+    lum = (env.radiance.astype(np.float64) * omega) @ LUMA
+    f = h // 64
+    blocks = lum.reshape(64, f, 128, f).sum(axis=(1, 3)) / omega.reshape(64, f).sum(axis=1)[:, None]
+    r, c = np.nonzero(blocks >= (1.0 - within) * blocks.max())
+    return envmap.uv_to_direction((c + 0.5) / 128, 1 - (r + 0.5) / 64)
+
+
+@pytest.mark.parametrize("name", support.HDRI_NAMES)
+def test_dominant_lobe_sits_on_the_brightest_direction(hdri_fits, name):
+    env, by_n = hdri_fits[name]
+    targets = _brightest_fit_texels(env)
+    for n, (lights, _) in by_n.items():
+        peak = int(np.argmax(lights.amp @ LUMA))                  # the brightest lobe
+        angle = math.acos(min(1.0, float((targets @ lights.axes[peak]).max())))
+        assert angle <= 2 * TEXEL, (name, n, math.degrees(angle))
+
+
+@pytest.mark.parametrize("name", support.HDRI_NAMES)
+def test_power_is_preserved(hdri_fits, name):
+    env, by_n = hdri_fits[name]
+    h, w = env.radiance.shape[:2]
+    z = np.cos(np.pi * np.arange(h + 1) / h)
+    map_power = np.einsum("h,hwc->", (2 * math.pi / w) * (z[:-1] - z[1:]),
+                          env.radiance.astype(np.float64))
+    for n, (lights, report) in by_n.items():
+        fit_power = sum(float(a.sum()) * _integral(l) for a, l in zip(lights.amp, lights.lam))
+        assert fit_power / map_power == pytest.approx(1.0, abs=0.05), (name, n)
+        assert report.power_ratio == pytest.approx(fit_power / map_power, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", support.HDRI_NAMES)
+def test_error_decreases_with_n(hdri_fits, name):
+    reports = [r for _, r in hdri_fits[name][1].values()]
+    for a, b in zip(reports, reports[1:]):
+        assert b.rel_l2 < a.rel_l2 and b.log_rmse < a.log_rmse, (name, a, b)
+    assert all(len(lights) <= n for n, (lights, _) in hdri_fits[name][1].items())
+
+
+def test_cached_fits_hit(hdri_fits):
+    env, by_n = hdri_fits["forest"]
+    cache = os.path.join(ROOT, ".cache", "srbf_test_fits", _source_hash())
+    lights, report = srbf.fit_srbf_cached(env, 8, cache=cache)
+    assert report.cache_hit and lights.amp.tobytes() == by_n[8][0].amp.tobytes()
