@@ -15,6 +15,8 @@ from .renderer import HairGeometry
 
 DEFAULT_RADIUS = 0.00004            # 40 micrometres (in metres), Blender's hair default radius scale
 SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
+LOBE_ATTRIBUTES = ("shift_scale", "width_scale", "ior")   # per-point or per-curve FLOAT modifiers
+LOBE_DEFAULTS = (1.0, 1.0, 0.0)      # no change; IOR 0 means the global IOR
 
 
 class ExtractionWarning(UserWarning):
@@ -73,7 +75,7 @@ def perpendicular(t):
     return (v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
 
-def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None):
+def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, lobe=None):
     """HairGeometry from raw arrays: drops curves with < 2 points, non-finite positions or zero length
     (with an ExtractionWarning), transforms to world space and computes tangents and axes."""
     positions = np.asarray(positions, np.float32).reshape(-1, 3)
@@ -107,13 +109,15 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None):
     if sigma is not None:
         sig[:, :3] = np.asarray(sigma, np.float32).reshape(-1, 3)[point_keep]
         sig[:, 3] = 1.0
+    mods = np.zeros((len(pos), 4), np.float32)
+    mods[:, :3] = LOBE_DEFAULTS if lobe is None else np.asarray(lobe, np.float32).reshape(-1, 3)[point_keep]
     if matrix is not None:
         m = np.asarray(matrix, np.float64)
         pos = (pos @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
         rad = rad * np.float32(abs(np.linalg.det(m[:3, :3])) ** (1.0 / 3.0))
     tan = curve_tangents(pos.astype(np.float64), new_offsets) if len(pos) else np.zeros((0, 3), np.float32)
     rad = np.where(np.isfinite(rad) & (rad > 0), rad, DEFAULT_RADIUS).astype(np.float32)
-    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig, new_offsets)
+    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig, mods, new_offsets)
 
 
 def hair_from_object(obj, depsgraph):
@@ -127,13 +131,24 @@ def hair_from_object(obj, depsgraph):
     r = cv.attributes.get("radius")
     if r is not None and r.domain == 'POINT':
         radius = _read(r.data, "value", n_points, 1)
-    sigma = None
-    found = _attribute(cv, SIGMA_ATTRIBUTE)
-    if found is not None:
-        values, domain = found
-        values = np.broadcast_to(values, (len(values), 3))
-        sigma = np.repeat(values, np.diff(offsets), axis=0) if domain == 'CURVE' else values
-    return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world))
+    counts = np.diff(offsets)
+    sigma = _per_point(cv, SIGMA_ATTRIBUTE, counts, 3)
+    lobe = None
+    if any(cv.attributes.get(name) is not None for name in LOBE_ATTRIBUTES):
+        lobe = np.stack([_per_point(cv, name, counts, 1, default)[:, 0]
+                         for name, default in zip(LOBE_ATTRIBUTES, LOBE_DEFAULTS)], -1)
+    return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world), lobe)
+
+
+def _per_point(curves, name, counts, width, default=None):
+    """Attribute ``name`` as (P, width) per point (curve values repeated), or filled with ``default``
+    (None: return None) when the Curves lack it."""
+    found = _attribute(curves, name)
+    if found is None:
+        return None if default is None else np.full((int(counts.sum()), width), default, np.float32)
+    values, domain = found
+    values = np.broadcast_to(values[:, :width], (len(values), width))
+    return np.repeat(values, counts, axis=0) if domain == 'CURVE' else values
 
 
 def camera_view(scene, camera, width, height):

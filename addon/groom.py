@@ -74,7 +74,8 @@ def straight_groom(n_strands=1000, points=16, length=0.2, seed=2):
 
 
 def make_curves_object(name, positions, offsets, radius=None, collection=None, attributes=None):
-    """A Blender Curves object holding the given strands (object space = world space)."""
+    """A Blender Curves object holding the given strands (object space = world space); ``attributes``
+    maps a name to (domain, values): (n,) values make a FLOAT attribute, (n, 3) a FLOAT_VECTOR."""
     import bpy
     cv = bpy.data.hair_curves.new(name)
     sizes = np.diff(np.asarray(offsets)).tolist()
@@ -86,8 +87,9 @@ def make_curves_object(name, positions, offsets, radius=None, collection=None, a
             att.data.foreach_set("value", np.ascontiguousarray(radius, np.float32))
         for att_name, (domain, values) in (attributes or {}).items():
             values = np.ascontiguousarray(values, np.float32)
-            att = cv.attributes.new(att_name, 'FLOAT_VECTOR', domain)
-            att.data.foreach_set("vector", values.ravel())
+            scalar = values.ndim == 1
+            att = cv.attributes.new(att_name, 'FLOAT' if scalar else 'FLOAT_VECTOR', domain)
+            att.data.foreach_set("value" if scalar else "vector", values.ravel())
     obj = bpy.data.objects.new(name, cv)
     (collection or bpy.context.scene.collection).objects.link(obj)
     return obj

@@ -18,7 +18,7 @@ from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_textur
 
 MAX_LIGHTS = 128
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
-GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_coverage")
+GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_coverage")
 OPAQUE_TAU = 80.0                   # optical depth of a fully covered pixel: 1 - exp(-80) = 1 in float32
 UBO_STRUCT = f"""
 struct HairUBO {{
@@ -38,12 +38,14 @@ UBO_FLOATS = 4 * (6 + 2 * MAX_LIGHTS)
 @dataclasses.dataclass
 class HairGeometry:
     """Strands in world space: points (P, 3) with tangents, major axes, radii, per-point absorption
-    override (P, 4: rgb, weight 0 = use the global value) and curve offsets (C + 1,)."""
+    override (P, 4: rgb, weight 0 = use the global value), per-point lobe modifiers (P, 4: shift scale,
+    width scale, IOR override or 0, unused) and curve offsets (C + 1,)."""
     positions: np.ndarray
     tangents: np.ndarray
     normals: np.ndarray
     radius: np.ndarray
     sigma: np.ndarray
+    lobe: np.ndarray
     offsets: np.ndarray
 
     @property
@@ -122,7 +124,7 @@ class HairRenderer:
         self.counters = Counters()
         self._tables = tabs if tabs is not None else tables_mod.load_or_bake()[0]
         self._gbuffer_shader = self._compile_ribbons("hair G-buffer", "gbuffer_frag.glsl",
-                                                     ("o_tangent", "o_normal", "o_view", "o_sigma"))
+                                                     ("o_tangent", "o_normal", "o_view", "o_sigma", "o_lobe"))
         self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))
         self._occluder_shader = self._compile_occluder()
         self._occluders = None
@@ -149,11 +151,11 @@ class HairRenderer:
         info.push_constant('VEC4', "u_pixel")
         for slot, (kind, attr) in enumerate((('VEC3', "a_pos"), ('VEC3', "a_tan"), ('VEC3', "a_nrm"),
                                              ('FLOAT', "a_side"), ('FLOAT', "a_radius"),
-                                             ('VEC4', "a_sigma"))):
+                                             ('VEC4', "a_sigma"), ('VEC4', "a_lobe"))):
             info.vertex_in(slot, kind, attr)
         io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io")
         for kind, var in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
-                          ('VEC4', "v_sigma")):
+                          ('VEC4', "v_sigma"), ('VEC4', "v_lobe")):
             io.smooth(kind, var)
         info.vertex_out(io)
         for slot, out in enumerate(outputs):
@@ -207,7 +209,7 @@ class HairRenderer:
         n = len(geom.positions)
         fmt = gpu.types.GPUVertFormat()
         for name, length in (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1),
-                             ("a_sigma", 4)):
+                             ("a_sigma", 4), ("a_lobe", 4)):
             fmt.attr_add(id=name, comp_type='F32', len=length, fetch_mode='FLOAT')
         vbo = gpu.types.GPUVertBuf(fmt, 2 * n)
 
@@ -220,6 +222,7 @@ class HairRenderer:
         vbo.attr_fill("a_side", np.tile(np.array([-1.0, 1.0], np.float32), n))
         vbo.attr_fill("a_radius", doubled(geom.radius))
         vbo.attr_fill("a_sigma", doubled(geom.sigma))
+        vbo.attr_fill("a_lobe", doubled(geom.lobe))
         tris = _ribbon_indices(np.asarray(geom.offsets, np.int64))
         self._batch = None if len(tris) == 0 else gpu.types.GPUBatch(
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
@@ -282,7 +285,7 @@ class HairRenderer:
         (direction towards the camera, 0) for orthographic views, pixel_factor = 1 / (P[1][1] H).
         Returns {'R', 'TT', 'TRT': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
         gpu = self._gpu
-        fb, gbuffer = self._target("gbuffer", width, height, 4, True)
+        fb, gbuffer = self._target("gbuffer", width, height, 5, True)
         depth = self._targets[("gbuffer", width, height)][2]
         cov_fb, (coverage,) = self._target("coverage", width, height, 1, False, depth)
         with fb.bind():
@@ -316,10 +319,11 @@ class HairRenderer:
         gpu.state.depth_mask_set(False)
         return self._shade(tuple(gbuffer) + (coverage,), width, height)
 
-    def shade_gbuffer(self, tangent, normal, view, sigma=None):
+    def shade_gbuffer(self, tangent, normal, view, sigma=None, lobe=None):
         """Run the shading pass on a G-buffer given as (H, W, 3|4) arrays (rows top-down): tangent
         (xyz, w = 1 for hair, default 1), major axis, direction to the viewer, absorption override
-        (rgb, weight); every pixel fully covered.  The shader-vs-numpy tests drive it."""
+        (rgb, weight), lobe modifiers (shift scale, width scale, IOR or 0); every pixel fully covered.
+        The shader-vs-numpy tests drive it."""
         h, w = tangent.shape[:2]
 
         def rgba(a, fill):
@@ -328,6 +332,7 @@ class HairRenderer:
             return rgba_texture(out[::-1])
 
         sigma = np.zeros((h, w, 4), np.float32) if sigma is None else sigma
-        textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0),
+        lobe = np.broadcast_to(np.array([1.0, 1.0, 0.0, 0.0], np.float32), (h, w, 4)) if lobe is None else lobe
+        textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0), rgba(lobe, 0.0),
                     rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
         return self._shade(textures, w, h)

@@ -36,7 +36,7 @@ POWER_PENALTY = 1e4          # weight of the power penalty relative to the Gram 
 PEAK_FACTOR = 30.0           # bright-source texels: luminance > 30 x the map's mean luminance
 PEAK_MIN_POWER = 0.015       # a bright source carries >= 1.5 % of the power above that level
 SOURCE_LOBES_EVERY = 16      # an extended source gets one lobe per 16 requested (at least one)
-TEXELS_PER_SOURCE_LOBE = 4   # ... and at most 1 + (its fit-grid texels) / 4
+TEXELS_PER_SOURCE_LOBE = 2   # ... and at most 1 + (its fit-grid texels) / 2
 SUBSAMPLES = 2               # source texels are box-filtered with 2 x 2 sub-samples
 SOURCE_MARGIN = 1.0          # source windows reach >= 1 fit-grid texel (or 3 spreads) beyond it
 RESEED_EVERY = 25            # Adam steps between re-seeds of lobes that NNLS switched off
@@ -410,8 +410,9 @@ class _Source:
 def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
     """Each fit-grid source group -> its _Source on the full-resolution map (§4.5 step 4, sharp sun).
 
-    The window reaches SOURCE_MARGIN fit-grid texels (or 3 x the source's angular spread) beyond the
-    source; the lobe width is bounded by a third of that margin so its tails stay in the window.
+    The window reaches SOURCE_MARGIN fit-grid texels (or 3 x the source's angular spread, or 12 x
+    the smallest width) beyond the source; the lobe width is bounded by a third of that margin so
+    its tails stay in the window.
     """
     H, W = env.shape
     h, w = grid
@@ -421,7 +422,8 @@ def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
         axis = _unit(e @ t.D[g])
         extent = float(np.arccos(np.clip(t.D[g] @ axis, -1.0, 1.0)).max()) + math.pi / h
         spread = math.sqrt(float(e @ (2.0 - 2.0 * (t.D[g] @ axis))) / float(e.sum()))
-        margin = max(SOURCE_MARGIN * math.pi / h, 3.0 * spread)
+        lam_min = math.pi / (SUBSAMPLES * H)
+        margin = max(SOURCE_MARGIN * math.pi / h, 3.0 * spread, 12.0 * lam_min)
         rows, cols = _window(axis, extent + margin, H, W)
         L = env.radiance[rows][:, cols].reshape(-1, 3).astype(np.float64)
         fit_texel = (np.arange(H)[rows] * h // H)[:, None] * w + (cols * w // W)[None, :]
@@ -433,7 +435,7 @@ def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
         ex = omega * (excess @ REC709_LUMA)
         centres = target.D.reshape(len(ex), -1, 3).mean(axis=1)
         axis = _unit(ex @ centres)
-        lam_min, lam_max = math.pi / (SUBSAMPLES * H), margin / 3.0
+        lam_max = margin / 3.0
         spread = math.sqrt(float(ex @ (2.0 - 2.0 * (centres @ axis))) / float(ex.sum()))
         sources.append(_Source(rows, cols, target, axis, min(max(spread, lam_min), lam_max),
                                lam_max))
@@ -490,24 +492,37 @@ def _box(lights: SRBFLights, t: _Target):
     return lights.radiance(t.D).reshape(len(t.w), t.ss, 3).mean(axis=1)
 
 
-def _fit_source(src: _Source, k: int, H: int, iterations: int) -> SRBFLights:
-    """k lobes for one source, fitted at full resolution (λ >= half a texel, box-filtered) with its
-    power preserved (§4.5 step 4, "refit that one lobe at full resolution"): the first at the
-    source's centroid with its spread as width, the others peeled off at the residual maximum
-    with the candidate width that removes the most residual on its own."""
-    t, lam_lo = src.target, math.pi / (SUBSAMPLES * H)
-    axes, lam = src.axis[None, :], np.array([src.lam])
-    c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0])
+def _fit_source(src: _Source, k: int, full_shape, grid, iterations: int) -> SRBFLights:
+    """Up to k lobes for one source, fitted at full resolution (λ >= half a texel, box-filtered)
+    with its power preserved (§4.5 step 4, "refit that one lobe at full resolution").
+
+    Nested stages: the first lobe starts at the source's centroid with its spread as width; each
+    further stage peels off a lobe at the residual maximum (the candidate width that removes the
+    most residual on its own) and refines all.  The stage with the lowest error on the fit grid
+    wins, so a larger k never fits the source worse.
+    """
+    t, lam_lo = src.target, math.pi / (SUBSAMPLES * full_shape[0])
     widths = np.geomspace(lam_lo, src.lam_max, N_WIDTH_CANDIDATES)
-    for _ in range(k - 1):
-        X = (t.L - _design(t, axes, lam)[0].T @ c - nu) * t.w[:, None]
-        xi = t.centre(int(np.argmax(X @ REC709_LUMA)))
-        g = _design(t, np.repeat(xi[None, :], len(widths), axis=0), widths)[0]
-        gain = (np.maximum(g @ X, 0.0) ** 2).sum(axis=1) / ((g * g) @ t.w)
-        axes, lam = np.vstack([axes, xi]), np.append(lam, widths[int(np.argmax(gain))])
-        c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0], np.vstack([c, np.zeros(3)]))
-    axes, lam = _refine(t, axes, lam, c, iterations, lam_lo, src.lam_max)
-    return _final_lights(t, axes, lam, 0.0)
+    target = _window_to_grid([src], [t.L], full_shape, grid)
+    axes, lam = src.axis[None, :], np.array([src.lam])
+    best = (np.inf, None)
+    for stage in range(k):
+        if stage:
+            c, nu = _solve_amplitudes(t, _design(t, axes, lam)[0])
+            X = (t.L - _design(t, axes, lam)[0].T @ c - nu) * t.w[:, None]
+            xi = t.centre(int(np.argmax(X @ REC709_LUMA)))
+            g = _design(t, np.repeat(xi[None, :], len(widths), axis=0), widths)[0]
+            gain = (np.maximum(g @ X, 0.0) ** 2).sum(axis=1) / ((g * g) @ t.w)
+            axes, lam = np.vstack([axes, xi]), np.append(lam, widths[int(np.argmax(gain))])
+        c = _solve_amplitudes(t, _design(t, axes, lam)[0])[0]
+        axes, lam = _refine(t, axes, lam, c, iterations, lam_lo, src.lam_max)
+        lights = _final_lights(t, axes, lam, 0.0)
+        residual = target - _window_to_grid([src], [_box(lights, t)], full_shape, grid)
+        error = float(np.einsum("pc,pc->", residual * residual, np.ones((1, 3))))
+        if error < best[0]:
+            best = (error, lights)
+        axes, lam = lights.axes, lights.lam
+    return best[1]
 
 
 def _fit_part(t: _Target, atoms: _Atoms, n: int, iterations: int, drop_power: float):
@@ -576,7 +591,7 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
     (fit_height, 2 fit_height); λmin is one fit-grid texel (π/fit_height ≈ 0.05 at 128x64).
     Compact bright sources (suns, lamps; at most n // 2) are peeled off first: each one's light
-    above a level τ gets 1 to max(1, n // 16) lobes (1 + its texels / 4, at most n // 2 in all),
+    above a level τ gets 1 to max(1, n // 16) lobes (1 + its texels / 2, at most n // 2 in all),
     fitted at full resolution;
     the rest of the map (sources clipped at τ) gets the other lobes on the fit grid.  Every part is fitted in linear radiance with its
     own power preserved, so an under-resolved source cannot pull the light of the sky or of other
@@ -591,16 +606,16 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     groups, tau = _bright_sources(t, grid, n // 2)
     sources = _full_res_sources(env, t, groups, tau, grid)
     extra = max(1, min(n // SOURCE_LOBES_EVERY, n // 2 // max(1, len(groups))))
-    peaks = [_fit_source(src, min(1 + len(g) // TEXELS_PER_SOURCE_LOBE, extra), env.shape[0],
-                         iterations // 2)
+    peaks = [_fit_source(src, min(1 + len(g) // TEXELS_PER_SOURCE_LOBE, extra), env.shape,
+                         grid, iterations // 2)
              for src, g in zip(sources, groups)]
-    F_src = _window_to_grid(sources, [_box(p, s.target) for p, s in zip(peaks, sources)],
-                            env.shape, grid)
-    base = _Target.with_radiance(t.D, t.w, t.L - F_src)
+    base = _Target.with_radiance(t.D, t.w, np.maximum(
+        t.L - _window_to_grid(sources, [s.target.L for s in sources], env.shape, grid), 0.0))
     rest = _fit_part(base, _atoms(grid), n - sum(len(p) for p in peaks), iterations,
                      drop_fraction * float(t.power.sum()))
     lights = _strongest_first(peaks + [rest])
-    F = rest.radiance(t.D) + F_src
+    F = rest.radiance(t.D) + _window_to_grid(
+        sources, [_box(p, s.target) for p, s in zip(peaks, sources)], env.shape, grid)
     return lights, _report(t, F, lights, n, grid, time.perf_counter() - t0)
 
 

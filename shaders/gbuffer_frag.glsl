@@ -1,4 +1,5 @@
-/* G-buffer pass: tangent (w = 1 marks hair), major axis, direction to the viewer, per-strand absorption. */
+/* G-buffer pass: tangent (w = 1 marks hair), major axis, direction to the viewer, per-strand absorption
+ * and lobe modifiers. */
 void main()
 {
   vec3 wo = (u_eye.w > 0.5) ? u_eye.xyz - v_pos : u_eye.xyz;
@@ -6,4 +7,5 @@ void main()
   o_normal = vec4(v_nrm, 1.0);
   o_view = vec4(normalize(wo), 1.0);
   o_sigma = v_sigma;
+  o_lobe = v_lobe;
 }

@@ -13,5 +13,6 @@ void main()
   v_nrm = a_nrm;
   v_pos = a_pos;
   v_sigma = a_sigma;
+  v_lobe = a_lobe;
   gl_Position = u_view_proj * vec4(a_pos + side * (a_side * half_width), 1.0);
 }

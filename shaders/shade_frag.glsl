@@ -1,12 +1,14 @@
 /* Deferred shading pass: one closed-form evaluation per hair pixel (the nearest strand); outputs R, TT,
  * TRT premultiplied by 1 - exp(-tau), tau the summed optical depth of all strands there. */
-HairParams hair_params(vec4 sigma_override)
+/* the uniform parameters with the strand's overrides: absorption (rgb, weight) and lobe modifiers
+ * (shift scale, width scale, IOR or 0) */
+HairParams hair_params(vec4 sigma_override, vec4 lobe)
 {
   HairParams prm;
-  prm.alpha = hair.alpha_sm.xyz;
+  prm.alpha = hair.alpha_sm.xyz * lobe.x;
   prm.s_M = hair.alpha_sm.w;
-  prm.beta = hair.beta_eta.xyz;
-  prm.eta = hair.beta_eta.w;
+  prm.beta = hair.beta_eta.xyz * lobe.y;
+  prm.eta = (lobe.z > 0.0) ? lobe.z : hair.beta_eta.w;
   prm.sigma_a = mix(hair.sigma_a.rgb, sigma_override.rgb, sigma_override.a);
   prm.ecc = hair.ecc_kg_wc_de.x;
   prm.k_G = hair.ecc_kg_wc_de.y;
@@ -32,7 +34,7 @@ void main()
   vec3 n = texelFetch(gb_normal, p, 0).xyz;
   vec3 v = normalize(n - dot(n, u) * u);
   vec3 wo = texelFetch(gb_view, p, 0).xyz;
-  HairParams prm = hair_params(texelFetch(gb_sigma, p, 0));
+  HairParams prm = hair_params(texelFetch(gb_sigma, p, 0), texelFetch(gb_lobe, p, 0));
   vec3 r, tt, trt;
   shade(prm, u, v, wo, r, tt, trt);
   float hair_alpha = 1.0 - exp(-cover.x);

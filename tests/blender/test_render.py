@@ -41,14 +41,20 @@ def render_object(renderer, obj, prm, size=64, half=0.5):
     return geom, renderer.render(vp, eye, size, size, pf)
 
 
-def test_each_strand_renders_with_its_own_absorption(clean_scene, renderer, tabs):
+def test_each_strand_renders_with_its_own_parameters(clean_scene, renderer, tabs):
+    """Per-curve absorption, shift and width scales and IOR, each strand against the numpy twin."""
     xs = np.linspace(-0.36, 0.36, 5)
     pos, offsets, radius = vertical_strands(xs, 0.03)
     sigma = np.array([[0.0, 0.0, 0.0], [0.5, 1.0, 2.0], [2.0, 1.0, 0.5], [5.0, 0.2, 0.2], [0.1, 3.0, 8.0]],
                      np.float32)
-    obj = groom.make_curves_object("Dyed", pos, offsets, radius, attributes={"sigma_a": ('CURVE', sigma)})
-    prm = HairParams()
-    geom, images = render_object(renderer, obj, prm)
+    shift = np.array([1.0, 0.5, 2.0, 1.0, -1.0], np.float32)
+    width = np.array([1.0, 1.5, 0.6, 1.0, 2.0], np.float32)
+    ior = np.array([0.0, 1.4, 1.7, 0.0, 1.55], np.float32)
+    obj = groom.make_curves_object("Dyed", pos, offsets, radius, attributes={
+        "sigma_a": ('CURVE', sigma), "shift_scale": ('CURVE', shift), "width_scale": ('CURVE', width),
+        "ior": ('CURVE', ior)})
+    base = HairParams()
+    geom, images = render_object(renderer, obj, base)
     size = 64
     row = size // 2
     cols = np.round((xs + 0.5) * size - 0.5).astype(int)
@@ -59,7 +65,10 @@ def test_each_strand_renders_with_its_own_absorption(clean_scene, renderer, tabs
         pixel = images[t][row, cols]
         assert np.all(pixel[:, 3] > 0.99), "wide strands cover their pixels"
         for k in range(len(xs)):
-            p = HairParams(sigma_a=tuple(map(float, sigma[k])))
+            p = HairParams(sigma_a=tuple(map(float, sigma[k])), eta=float(ior[k]) if ior[k] > 0 else base.eta,
+                           **{f"{q}_{lobe}": getattr(base, f"{q}_{lobe}") * float(scale)
+                              for q, scale in (("alpha", shift[k]), ("beta", width[k]))
+                              for lobe in ("R", "TT", "TRT")})
             ref = closed_form.shade(p, tabs, LIGHTS, u[k:k + 1], v[k:k + 1], wo[k:k + 1], (t,))[t][0]
             np.testing.assert_allclose(pixel[k, :3] / pixel[k, 3], ref, rtol=2e-3, atol=1e-7)
     tt = images["TT"][row, cols, :3]
