@@ -324,9 +324,12 @@ def _refine(t: _Target, axes, lam, c, iterations: int, lam_lo: float, lam_hi: fl
         live = c.sum(axis=1) > 0
         if reseed is not None and it % RESEED_EVERY == 0 and 0 < it <= iterations // 2 \
                 and not live.all():
-            axes, lam, c = reseed(axes[live], np.exp(s[live]), c[live], n)
-            s, moments = np.log(lam), np.concatenate(
-                [moments[:, live], np.zeros((4, len(lam) - live.sum(), 3))], axis=1)
+            kept, kept_moments = axes[live], moments[:, live]
+            axes, lam, c = reseed(kept, np.exp(s[live]), c[live], n)
+            same = (axes[:, None, :] == kept[None, :, :]).all(axis=-1)       # lobes carried over
+            moments = np.where(same.any(axis=1)[None, :, None],
+                               kept_moments[:, same.argmax(axis=1)], 0.0)
+            s = np.log(lam)
             continue
         Q = c @ ((R - nu) * (t.w * (scale / t.ss))[:, None]).T
         M = (Q if t.ss == 1 else np.repeat(Q, t.ss, axis=1)) * G
@@ -397,8 +400,9 @@ def _components(mask, grid):
 
 @dataclasses.dataclass(frozen=True)
 class _Source:
-    """One bright source at full resolution: a window of texels (rows r0:r1, columns cols) around
-    it, with the light above τ there as the fit target, and the start values of its lobe."""
+    """One bright source at full resolution: a window of texels (rows, columns cols) around it,
+    the light above τ there as the fit target, the start axis and width of its first lobe, and
+    the largest width that keeps a lobe inside the window."""
     rows: slice
     cols: np.ndarray
     target: _Target
@@ -436,8 +440,8 @@ def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
         centres = target.D.reshape(len(ex), -1, 3).mean(axis=1)
         axis = _unit(ex @ centres)
         lam_max = margin / 3.0
-        spread = math.sqrt(float(ex @ (2.0 - 2.0 * (centres @ axis))) / float(ex.sum()))
-        sources.append(_Source(rows, cols, target, axis, min(max(spread, lam_min), lam_max),
+        width = math.sqrt(float(ex @ (2.0 - 2.0 * (centres @ axis))) / float(ex.sum()))
+        sources.append(_Source(rows, cols, target, axis, min(max(width, lam_min), lam_max),
                                lam_max))
     return sources
 
@@ -469,9 +473,9 @@ def _subsamples(H, W, rows: slice, cols, k: int = SUBSAMPLES):
     us = (np.asarray(cols)[:, None] + f) / W                           # (cols, k)
     phi = np.pi - 2.0 * np.pi * us
     sin_t = np.sqrt(np.maximum(0.0, 1.0 - zs * zs))
-    d = np.stack(np.broadcast_arrays(sin_t[:, None, :, None] * np.cos(phi)[None, :, None, :],
-                                     sin_t[:, None, :, None] * np.sin(phi)[None, :, None, :],
-                                     zs[:, None, :, None] + 0.0 * phi[None, :, None, :]), axis=-1)
+    st = sin_t[:, None, :, None]                                       # (rows, cols, kz, ku)
+    d = np.stack(np.broadcast_arrays(st * np.cos(phi)[None, :, None, :],
+                                     st * np.sin(phi)[None, :, None, :], zs[:, None, :, None]), -1)
     return d.reshape(-1, 3)
 
 
@@ -504,6 +508,7 @@ def _fit_source(src: _Source, k: int, full_shape, grid, iterations: int) -> SRBF
     t, lam_lo = src.target, math.pi / (SUBSAMPLES * full_shape[0])
     widths = np.geomspace(lam_lo, src.lam_max, N_WIDTH_CANDIDATES)
     target = _window_to_grid([src], [t.L], full_shape, grid)
+    omega = texel_solid_angles(*grid).reshape(-1)
     axes, lam = src.axis[None, :], np.array([src.lam])
     best = (np.inf, None)
     for stage in range(k):
@@ -518,7 +523,7 @@ def _fit_source(src: _Source, k: int, full_shape, grid, iterations: int) -> SRBF
         axes, lam = _refine(t, axes, lam, c, iterations, lam_lo, src.lam_max)
         lights = _final_lights(t, axes, lam, 0.0)
         residual = target - _window_to_grid([src], [_box(lights, t)], full_shape, grid)
-        error = float(np.einsum("pc,pc->", residual * residual, np.ones((1, 3))))
+        error = float(np.einsum("p,pc,pc->", omega, residual, residual))
         if error < best[0]:
             best = (error, lights)
         axes, lam = lights.axes, lights.lam
@@ -590,13 +595,13 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
 
     -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
     (fit_height, 2 fit_height); λmin is one fit-grid texel (π/fit_height ≈ 0.05 at 128x64).
-    Compact bright sources (suns, lamps; at most n // 2) are peeled off first: each one's light
-    above a level τ gets 1 to max(1, n // 16) lobes (1 + its texels / 2, at most n // 2 in all),
-    fitted at full resolution;
-    the rest of the map (sources clipped at τ) gets the other lobes on the fit grid.  Every part is fitted in linear radiance with its
-    own power preserved, so an under-resolved source cannot pull the light of the sky or of other
-    sources into itself.  len(lights) <= n_lights: negligible lobes are dropped.
-    The report is computed on the fit grid, source lobes area-averaged from full resolution.
+    Compact bright sources (suns, lamps; at most n // 2 of them) are peeled off first: the light
+    of each above the level τ gets 1 to n // 16 lobes (at most 1 + its texels / 2), fitted at
+    full resolution; the rest of the map (sources clipped at τ) gets the other lobes on the fit
+    grid.  Every part is fitted in linear radiance with its own power preserved, so an
+    under-resolved source cannot pull the light of the sky or of other sources into itself.
+    len(lights) <= n_lights: negligible lobes are dropped.  The report is computed on the fit
+    grid, with the source lobes area-averaged from full resolution.
     """
     t0 = time.perf_counter()
     _check_settings(n_lights, fit_height, iterations, drop_fraction)

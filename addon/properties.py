@@ -1,0 +1,94 @@
+"""Look-dev settings, one PropertyGroup per hair object (``Object.hair_look``).
+
+Per object rather than per material: a Curves object's hair material comes from its geometry nodes
+("Hair Material" input), not from a slot the viewport overlay can rely on, and the overlay, its
+cached buffers and the SRBF fit follow the object.  Values are in artist units (degrees); the model
+gets radians through ``to_params``.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import bpy
+
+from ..precompute.params import DEG, HairParams
+
+_DEFAULT = HairParams()
+
+
+def _redraw(self, context):
+    for window in getattr(context.window_manager, "windows", ()):
+        for area in window.screen.areas:
+            if area.type == 'VIEW_3D':
+                area.tag_redraw()
+
+
+def _angle(name, default_rad, soft, hard, description):
+    return bpy.props.FloatProperty(name=name, default=default_rad / DEG, soft_min=soft[0], soft_max=soft[1],
+                                   min=hard[0], max=hard[1], precision=2, description=description,
+                                   update=_redraw)
+
+
+class HairLookSettings(bpy.types.PropertyGroup):
+    enabled: bpy.props.BoolProperty(name="Hair Look", default=False, update=_redraw,
+                                    description="Draw this hair with the real-time Marschner shader")
+    shift_R: _angle("R Shift", _DEFAULT.alpha_R, (-10, -5), (-30, 30), "Longitudinal shift of the R lobe (degrees)")
+    shift_TT: _angle("TT Shift", _DEFAULT.alpha_TT, (2, 6), (-30, 30), "Longitudinal shift of the TT lobe")
+    shift_TRT: _angle("TRT Shift", _DEFAULT.alpha_TRT, (7, 15), (-45, 45), "Longitudinal shift of the TRT lobe")
+    width_R: _angle("R Width", _DEFAULT.beta_R, (5, 10), (0.1, 60), "Longitudinal width of the R lobe (degrees)")
+    width_TT: _angle("TT Width", _DEFAULT.beta_TT, (2, 6), (0.1, 60), "Longitudinal width of the TT lobe")
+    width_TRT: _angle("TRT Width", _DEFAULT.beta_TRT, (10, 20), (0.1, 60), "Longitudinal width of the TRT lobe")
+    absorption: bpy.props.FloatVectorProperty(
+        name="Absorption", size=3, default=_DEFAULT.sigma_a, min=0.0, max=1000.0, soft_max=10.0,
+        description="Absorption coefficient per unit fibre radius, RGB (Cycles' Absorption Coefficient)",
+        update=_redraw)
+    ior: bpy.props.FloatProperty(name="IOR", default=_DEFAULT.eta, min=1.01, max=3.0, soft_min=1.3, soft_max=1.8,
+                                 description="Index of refraction of the fibre", update=_redraw)
+    eccentricity: bpy.props.FloatProperty(name="Eccentricity", default=_DEFAULT.ecc, min=0.5, max=1.0,
+                                          soft_min=0.85, description="Minor/major axis ratio of the cross-section",
+                                          update=_redraw)
+    glint: bpy.props.FloatProperty(name="Glint", default=_DEFAULT.k_G, min=0.0, max=10.0, soft_min=0.5, soft_max=5.0,
+                                   description="Scale of the TRT glints", update=_redraw)
+    caustic_width: _angle("Caustic Width", _DEFAULT.w_c, (10, 25), (1, 45), "Width of the TRT caustic (degrees)")
+    lobe_R: bpy.props.BoolProperty(name="R", default=True, update=_redraw, description="Primary reflection")
+    lobe_TT: bpy.props.BoolProperty(name="TT", default=True, update=_redraw, description="Transmission")
+    lobe_TRT: bpy.props.BoolProperty(name="TRT", default=True, update=_redraw, description="Internal reflection")
+    n_lights: bpy.props.IntProperty(name="SRBF Lights", default=30, min=1, max=128, soft_min=10, soft_max=64,
+                                    description="Number of spherical Gaussian lights fitted to the environment",
+                                    update=_redraw)
+    environment: bpy.props.EnumProperty(
+        name="Environment", default='WORLD', update=_redraw,
+        items=(('WORLD', "Scene World", "The world's Environment Texture (with Mapping and Strength)"),
+               ('FILE', "File", "An equirectangular EXR file")))
+    environment_file: bpy.props.StringProperty(name="HDRI", subtype='FILE_PATH', update=_redraw,
+                                               description="EXR file used when Environment is File")
+
+    def lobes(self):
+        return tuple(t for t in ("R", "TT", "TRT") if getattr(self, "lobe_" + t))
+
+    def to_params(self) -> HairParams:
+        """Model parameters in radians, clamped to the model's limits with a warning (old files, scripts)."""
+        values = dict(alpha_R=self.shift_R * DEG, alpha_TT=self.shift_TT * DEG, alpha_TRT=self.shift_TRT * DEG,
+                      beta_R=self.width_R * DEG, beta_TT=self.width_TT * DEG, beta_TRT=self.width_TRT * DEG,
+                      eta=self.ior, ecc=self.eccentricity, k_G=self.glint, w_c=self.caustic_width * DEG)
+        for name, lo, hi in HairParams.LIMITS:
+            if name in values:
+                v = values[name]
+                clamped = min(max(v if math.isfinite(v) else lo, lo), hi)
+                if clamped != v:
+                    warnings.warn(f"hair look: {name}={v!r} clamped to {clamped:.4g}", RuntimeWarning, stacklevel=2)
+                values[name] = clamped
+        sigma = tuple(min(max(float(s), 0.0), 1000.0) for s in self.absorption)
+        return HairParams(sigma_a=sigma, **values).validate()
+
+
+CLASSES = (HairLookSettings,)
+
+
+def register():
+    bpy.types.Object.hair_look = bpy.props.PointerProperty(type=HairLookSettings)
+
+
+def unregister():
+    del bpy.types.Object.hair_look

@@ -1,0 +1,45 @@
+"""The look-dev panel in the 3D viewport sidebar (tab "Hair Look")."""
+import bpy
+
+
+class HAIRLOOK_PT_panel(bpy.types.Panel):
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Hair Look"
+    bl_label = "Hair Look"
+
+    @classmethod
+    def poll(cls, context):
+        return context.object is not None and context.object.type == 'CURVES'
+
+    def draw_header(self, context):
+        self.layout.prop(context.object.hair_look, "enabled", text="")
+
+    def draw(self, context):
+        look = context.object.hair_look
+        layout = self.layout
+        layout.use_property_split = True
+        layout.active = look.enabled
+        col = layout.column(heading="Lobes")
+        row = col.row(align=True)
+        for lobe in ("R", "TT", "TRT"):
+            row.prop(look, "lobe_" + lobe, toggle=True)
+        for lobe in ("R", "TT", "TRT"):
+            col = layout.column(align=True)
+            col.prop(look, "shift_" + lobe)
+            col.prop(look, "width_" + lobe)
+        col = layout.column(align=True)
+        col.prop(look, "absorption")
+        col.prop(look, "ior")
+        col.prop(look, "eccentricity")
+        col = layout.column(align=True)
+        col.prop(look, "glint")
+        col.prop(look, "caustic_width")
+        col = layout.column(align=True)
+        col.prop(look, "environment")
+        if look.environment == 'FILE':
+            col.prop(look, "environment_file")
+        col.prop(look, "n_lights")
+
+
+CLASSES = (HAIRLOOK_PT_panel,)

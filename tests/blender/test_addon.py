@@ -1,0 +1,77 @@
+"""The extension's registration and settings (background bpy)."""
+import ast
+import os
+import warnings
+
+import bpy
+import pytest
+
+import hair_lookdev
+from hair_lookdev.addon import properties, ui
+from hair_lookdev.precompute.params import DEG, HairParams
+
+ADDON = os.path.join(os.path.dirname(hair_lookdev.__file__), "addon")
+
+
+@pytest.fixture
+def registered(clean_scene):
+    hair_lookdev.register()
+    yield clean_scene
+    hair_lookdev.unregister()
+
+
+def test_register_unregister_reregister_leaves_nothing_behind(clean_scene):
+    for _ in range(2):
+        hair_lookdev.register()
+        assert hasattr(bpy.types.Object, "hair_look")
+        assert getattr(bpy.types, "HAIRLOOK_PT_panel", None) is not None
+        hair_lookdev.unregister()
+        assert not hasattr(bpy.types.Object, "hair_look")
+        assert getattr(bpy.types, "HAIRLOOK_PT_panel", None) is None
+
+
+def test_register_touches_no_blend_data():
+    """PLATFORM.md §1.3: register() may not use bpy.data or bpy.context (the wheel does not enforce it)."""
+    for name in os.listdir(ADDON):
+        if not name.endswith(".py"):
+            continue
+        tree = ast.parse(open(os.path.join(ADDON, name), encoding="utf-8").read())
+        for fn in ast.walk(tree):
+            if isinstance(fn, ast.FunctionDef) and fn.name in ("register", "unregister"):
+                used = {f"{n.value.id}.{n.attr}" for n in ast.walk(fn)
+                        if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)}
+                assert not used & {"bpy.data", "bpy.context"}, f"{name}:{fn.name} uses {used}"
+
+
+def test_settings_default_to_the_model_defaults(registered):
+    obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    prm = obj.hair_look.to_params()
+    ref = HairParams()
+    for field in ("alpha_R", "alpha_TT", "alpha_TRT", "beta_R", "beta_TT", "beta_TRT", "eta", "ecc", "k_G", "w_c"):
+        assert getattr(prm, field) == pytest.approx(getattr(ref, field), rel=1e-6)
+    assert prm.sigma_a == pytest.approx(ref.sigma_a, rel=1e-6)
+    assert obj.hair_look.lobes() == ("R", "TT", "TRT")
+
+
+def test_out_of_range_values_are_clamped_with_a_warning(registered):
+    obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    obj.hair_look.width_R = 8.0
+    obj.hair_look["ior"] = 50.0                      # an old file or a script bypassing the UI limits
+    obj.hair_look["width_TT"] = -5.0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        prm = obj.hair_look.to_params()
+    assert prm.eta == 3.0 and prm.beta_TT == pytest.approx(0.1 * DEG)
+    assert prm.beta_R == pytest.approx(8.0 * DEG)
+    assert sum("clamped" in str(w.message) for w in caught) == 2
+
+
+def test_panel_polls_only_hair_objects(registered):
+    class Ctx:
+        object = None
+    assert not ui.HAIRLOOK_PT_panel.poll(Ctx())
+    Ctx.object = bpy.data.objects.new("Mesh", bpy.data.meshes.new("Mesh"))
+    assert not ui.HAIRLOOK_PT_panel.poll(Ctx())
+    Ctx.object = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    assert ui.HAIRLOOK_PT_panel.poll(Ctx())
+    assert properties.HairLookSettings in properties.CLASSES
