@@ -127,12 +127,16 @@ class HairRenderer:
                                                      ("o_tangent", "o_normal", "o_view", "o_sigma", "o_lobe"))
         self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))
         self._occluder_shader = self._compile_occluder()
+        self._depth_prime_shader = self._compile_fullscreen("depth prime", "depth_prime_frag.glsl",
+                                                            ("u_scene_depth",), (), ("o_tau",), True)
+        self._composite_shader = self._compile_fullscreen("composite", "composite_frag.glsl",
+                                                          ("u_r", "u_tt", "u_trt"), ("u_lobes",), ("o_color",))
         self._occluders = None
         self._shade_shader = self._compile_shading()
         self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
         self.counters.table_uploads += 1
         self._ubo = None
-        self._batch = None
+        self._batches = {}
         self._targets = {}
         import gpu
         from gpu_extras.batch import batch_for_shader
@@ -176,6 +180,24 @@ class HairRenderer:
         self.counters.shader_compiles += 1
         return compile_shader("occluder", info)
 
+    def _compile_fullscreen(self, name, fragment, samplers, vec4_constants, outputs, writes_depth=False):
+        """A full-screen-triangle shader with the given samplers, vec4 push constants and outputs."""
+        import gpu
+        info = gpu.types.GPUShaderCreateInfo()
+        for slot, sampler in enumerate(samplers):
+            info.sampler(slot, 'FLOAT_2D', sampler)
+        for constant in vec4_constants:
+            info.push_constant('VEC4', constant)
+        info.vertex_in(0, 'VEC2', "a_corner")
+        for slot, out in enumerate(outputs):
+            info.fragment_out(slot, 'VEC4', out)
+        if writes_depth:
+            info.depth_write('ANY')
+        info.vertex_source(shader_source("fullscreen_vert.glsl"))
+        info.fragment_source(shader_source(fragment))
+        self.counters.shader_compiles += 1
+        return compile_shader(name, info)
+
     def _compile_shading(self):
         import gpu
         info = gpu.types.GPUShaderCreateInfo()
@@ -203,8 +225,9 @@ class HairRenderer:
             self._ubo.update(data)
         self.counters.uniform_updates += 1
 
-    def set_geometry(self, geom: HairGeometry) -> None:
-        """Upload a groom: two ribbon vertices per point, two triangles per segment."""
+    def set_geometry(self, geom: HairGeometry, key=None) -> None:
+        """Upload a groom under ``key`` (one per hair object): two ribbon vertices per point, two
+        triangles per segment."""
         gpu = self._gpu
         n = len(geom.positions)
         fmt = gpu.types.GPUVertFormat()
@@ -224,9 +247,13 @@ class HairRenderer:
         vbo.attr_fill("a_sigma", doubled(geom.sigma))
         vbo.attr_fill("a_lobe", doubled(geom.lobe))
         tris = _ribbon_indices(np.asarray(geom.offsets, np.int64))
-        self._batch = None if len(tris) == 0 else gpu.types.GPUBatch(
+        self._batches[key] = None if len(tris) == 0 else gpu.types.GPUBatch(
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
         self.counters.batch_builds += 1
+
+    def drop_geometry(self, key) -> None:
+        """Forget a groom (object deleted or look disabled)."""
+        self._batches.pop(key, None)
 
     def set_occluders(self, triangles) -> None:
         """Opaque meshes that hide hair (world-space triangles (T, 3, 3)); they render as holdouts."""
@@ -251,7 +278,7 @@ class HairRenderer:
         return self._targets[k][:2]
 
     def _shade(self, gbuffer, width, height):
-        """Full-screen closed-form pass over G-buffer textures -> {lobe: (H, W, 4)} rows top-down."""
+        """Full-screen closed-form pass over G-buffer textures -> (framebuffer, R/TT/TRT textures)."""
         if self._ubo is None:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
@@ -269,22 +296,33 @@ class HairRenderer:
             for name, tex in zip(GBUFFER, gbuffer):
                 shader.uniform_sampler(name, tex)
             self._fullscreen.draw(shader)
-            images = {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(LOBES)}
         self.counters.frames += 1
-        return images
+        return self._target("shade", width, height, 3, False)
 
-    def _draw_ribbons(self, shader, view_proj, eye, pixel_factor):
+    @staticmethod
+    def _read(fb, width, height):
+        with fb.bind():
+            return {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(LOBES)}
+
+    def _draw_ribbons(self, shader, batch, view_proj, eye, pixel_factor):
         shader.bind()
         shader.uniform_float("u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
         shader.uniform_float("u_eye", [float(x) for x in eye])
         shader.uniform_float("u_pixel", [float(pixel_factor), 0.0, 0.0, 0.0])
-        self._batch.draw(shader)
+        batch.draw(shader)
 
-    def render(self, view_proj, eye, width, height, pixel_factor):
-        """Render the groom: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
+    def render(self, view_proj, eye, width, height, pixel_factor, key=None):
+        """Render the groom ``key``: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
         (direction towards the camera, 0) for orthographic views, pixel_factor = 1 / (P[1][1] H).
         Returns {'R', 'TT', 'TRT': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
+        fb, _ = self.render_textures(view_proj, eye, width, height, pixel_factor, key)
+        return self._read(fb, width, height)
+
+    def render_textures(self, view_proj, eye, width, height, pixel_factor, key=None, scene_depth=None):
+        """The passes of ``render`` without the read-back: (framebuffer, (R, TT, TRT) textures).
+        ``scene_depth`` (an R32F texture of the viewport's depth) hides the hair behind the scene."""
         gpu = self._gpu
+        batch = self._batches.get(key)
         fb, gbuffer = self._target("gbuffer", width, height, 5, True)
         depth = self._targets[("gbuffer", width, height)][2]
         cov_fb, (coverage,) = self._target("coverage", width, height, 1, False, depth)
@@ -294,30 +332,48 @@ class HairRenderer:
         with cov_fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             cov_fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            gpu.state.depth_mask_set(True)
+            gpu.state.blend_set('NONE')
+            if scene_depth is not None:         # depth of the viewport's scene, no holdout mark
+                gpu.state.depth_test_set('ALWAYS')
+                self._depth_prime_shader.bind()
+                self._depth_prime_shader.uniform_sampler("u_scene_depth", scene_depth)
+                self._fullscreen.draw(self._depth_prime_shader)
             if self._occluders is not None:     # occluder depth and holdout mark
                 gpu.state.depth_test_set('LESS_EQUAL')
-                gpu.state.depth_mask_set(True)
-                gpu.state.blend_set('NONE')
                 self._occluder_shader.bind()
                 self._occluder_shader.uniform_float(
                     "u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
                 self._occluders.draw(self._occluder_shader)
-        if self._batch is not None:
+        if batch is not None:
             with cov_fb.bind():                 # summed optical depth of every strand before the occluders
                 gpu.state.viewport_set(0, 0, width, height)
                 gpu.state.depth_test_set('LESS_EQUAL')
                 gpu.state.depth_mask_set(False)
                 gpu.state.blend_set('ADDITIVE_PREMULT')
-                self._draw_ribbons(self._coverage_shader, view_proj, eye, pixel_factor)
+                self._draw_ribbons(self._coverage_shader, batch, view_proj, eye, pixel_factor)
             with fb.bind():                     # nearest strand per pixel
                 gpu.state.viewport_set(0, 0, width, height)
                 gpu.state.depth_test_set('LESS_EQUAL')
                 gpu.state.depth_mask_set(True)
                 gpu.state.blend_set('NONE')
-                self._draw_ribbons(self._gbuffer_shader, view_proj, eye, pixel_factor)
+                self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor)
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
         return self._shade(tuple(gbuffer) + (coverage,), width, height)
+
+    def composite(self, textures, gains=(1.0, 1.0, 1.0)) -> None:
+        """Blend R, TT, TRT textures (times per-lobe gains) over the bound framebuffer (the viewport)."""
+        gpu = self._gpu
+        shader = self._composite_shader
+        gpu.state.blend_set('ALPHA_PREMULT')
+        gpu.state.depth_test_set('NONE')
+        shader.bind()
+        for name, tex in zip(("u_r", "u_tt", "u_trt"), textures):
+            shader.uniform_sampler(name, tex)
+        shader.uniform_float("u_lobes", [float(g) for g in gains] + [0.0])
+        self._fullscreen.draw(shader)
+        gpu.state.blend_set('NONE')
 
     def shade_gbuffer(self, tangent, normal, view, sigma=None, lobe=None):
         """Run the shading pass on a G-buffer given as (H, W, 3|4) arrays (rows top-down): tangent
@@ -335,4 +391,4 @@ class HairRenderer:
         lobe = np.broadcast_to(np.array([1.0, 1.0, 0.0, 0.0], np.float32), (h, w, 4)) if lobe is None else lobe
         textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0), rgba(lobe, 0.0),
                     rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
-        return self._shade(textures, w, h)
+        return self._read(self._shade(textures, w, h)[0], w, h)

@@ -3,6 +3,7 @@ already pointed Blender's user folders at a temporary directory)."""
 import bpy  # noqa: F401  (first import after the environment is set)
 import pytest
 
+from hair_lookdev.addon.gpu_util import ensure_gpu_context
 from hair_lookdev.addon.renderer import HairRenderer
 from hair_lookdev.precompute import tables
 
@@ -17,8 +18,13 @@ def renderer(tabs):
     return HairRenderer(tabs)
 
 
+@pytest.fixture(scope="session")
+def gpu_context():
+    ensure_gpu_context()
+
+
 @pytest.fixture
-def clean_scene():
+def clean_scene(gpu_context):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.context.scene.view_settings.view_transform = 'Standard'
     yield bpy.context.scene

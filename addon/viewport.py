@@ -1,0 +1,173 @@
+"""Live viewport: a POST_VIEW draw handler that gathers the view's matrices and calls the renderer.
+
+``draw_objects`` is the whole overlay and takes plain matrices, so tests call it offscreen (the bpy
+module never runs draw handlers).  Between redraws it keeps, per hair object, a geometry fingerprint
+(re-extract only when the evaluated groom or its transform changes) and the fitted lights (refit only
+when the environment changes; fits are cached by content); the parameters go to the uniform buffer
+only when they change.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import bpy
+import numpy as np
+
+from ..precompute import srbf
+from ..precompute.envmap import EnvMap
+from . import extract
+from .renderer import HairRenderer
+
+
+class LookdevState:
+    """What survives between redraws; dropped on unregister and file load."""
+
+    def __init__(self):
+        self.renderer = None
+        self.geometry = {}          # object name -> fingerprint
+        self.lights = {}            # object name -> (environment key, SRBFLights, FitReport)
+        self.lighting = {}          # object name -> (params, lights key, lobes) last uploaded
+        self.ubo_owner = None       # whose lighting the uniform buffer holds
+
+    def renderer_get(self):
+        if self.renderer is None:
+            self.renderer = HairRenderer()
+        return self.renderer
+
+    def forget(self, name):
+        self.geometry.pop(name, None)
+        self.lights.pop(name, None)
+        self.lighting.pop(name, None)
+        if self.renderer is not None:
+            self.renderer.drop_geometry(name)
+
+
+STATE = LookdevState()
+
+
+def _fingerprint(obj, depsgraph):
+    cv = obj.evaluated_get(depsgraph).data
+    pos = np.empty(len(cv.points) * 3, np.float32)
+    cv.position_data.foreach_get("vector", pos)
+    h = hashlib.sha1(pos.tobytes())
+    h.update(np.array(obj.matrix_world, np.float32).tobytes())
+    h.update(repr(sorted(a.name for a in cv.attributes)).encode())
+    return h.hexdigest()
+
+
+def _environment_key(look, scene):
+    if look.environment == 'FILE':
+        return ('FILE', look.environment_file, look.n_lights)
+    world = scene.world
+    tree = world.node_tree if world is not None else None
+    nodes = tree.nodes if tree is not None else ()
+    state = []
+    for node in nodes:
+        if node.bl_idname == 'ShaderNodeTexEnvironment' and node.image is not None:
+            state.append((node.image.name, tuple(node.image.size), node.image.is_dirty))
+        elif node.bl_idname in ('ShaderNodeMapping', 'ShaderNodeBackground'):
+            state.append(tuple(tuple(i.default_value) if hasattr(i.default_value, "__len__") else i.default_value
+                               for i in node.inputs if hasattr(i, "default_value")))
+    return ('WORLD', world.name if world else None, tuple(state), look.n_lights)
+
+
+def lights_for(obj, scene):
+    """(SRBFLights, FitReport) of the object's environment: refit only when it changed."""
+    look = obj.hair_look
+    key = _environment_key(look, scene)
+    cached = STATE.lights.get(obj.name)
+    if cached is not None and cached[0] == key:
+        return cached[1], cached[2]
+    if look.environment == 'FILE':
+        env, rotation, strength = EnvMap.from_file(look.environment_file), np.eye(3), 1.0
+    else:
+        env, rotation, strength = extract.environment_from_world(scene.world)
+    lights, report = srbf.fit_srbf_cached(env, look.n_lights)
+    lights = lights.rotated(rotation).scaled(strength)
+    STATE.lights[obj.name] = (key, lights, report)
+    return lights, report
+
+
+def sync_object(obj, scene, depsgraph):
+    """Bring the renderer's buffers for ``obj`` up to date; returns the renderer."""
+    renderer = STATE.renderer_get()
+    fp = _fingerprint(obj, depsgraph)
+    if STATE.geometry.get(obj.name) != fp:
+        renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
+        STATE.geometry[obj.name] = fp
+    lights, _ = lights_for(obj, scene)
+    look = obj.hair_look
+    lighting = (look.to_params(), id(lights), look.lobes())
+    if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
+        renderer.set_lighting(lighting[0], lights, lighting[2] or ("R",))
+        STATE.lighting[obj.name] = lighting
+        STATE.ubo_owner = obj.name
+    return renderer
+
+
+def hair_objects(scene):
+    return [o for o in scene.objects if o.type == 'CURVES' and o.hair_look.enabled and o.visible_get()]
+
+
+def draw_objects(scene, depsgraph, view, proj, width, height, scene_depth=None):
+    """Draw every enabled hair object over the bound framebuffer (view/proj as in RegionView3D)."""
+    objects = hair_objects(scene)
+    if not objects:
+        return
+    view_proj, eye, pixel = extract.view_from_matrices(np.array(view), np.array(proj), height)
+    for obj in objects:
+        renderer = sync_object(obj, scene, depsgraph)
+        _, textures = renderer.render_textures(view_proj, eye, width, height, pixel, key=obj.name,
+                                               scene_depth=scene_depth)
+        look = obj.hair_look
+        renderer.composite(textures, tuple(float(getattr(look, "lobe_" + t)) for t in ("R", "TT", "TRT")))
+
+
+def scene_depth_texture(framebuffer, width, height):
+    """The bound framebuffer's depth as an R32F texture (for ``draw_objects``)."""
+    import gpu
+    buf = framebuffer.read_depth(0, 0, width, height)
+    buf.dimensions = width * height
+    return gpu.types.GPUTexture((width, height), format='R32F', data=buf)
+
+
+def _draw_callback():
+    import gpu
+    context = bpy.context
+    region, rv3d = context.region, context.region_data
+    if rv3d is None or not hair_objects(context.scene):
+        return
+    saved = (gpu.state.depth_test_get(), gpu.state.depth_mask_get(), gpu.state.blend_get())
+    try:
+        fb = gpu.state.active_framebuffer_get()
+        depth = scene_depth_texture(fb, region.width, region.height)
+        draw_objects(context.scene, context.evaluated_depsgraph_get(), rv3d.view_matrix, rv3d.window_matrix,
+                     region.width, region.height, depth)
+    finally:
+        gpu.state.depth_test_set(saved[0])
+        gpu.state.depth_mask_set(saved[1])
+        gpu.state.blend_set(saved[2])
+
+
+@bpy.app.handlers.persistent
+def _on_load(*_args):
+    STATE.__init__()
+
+
+_handle = None
+
+
+def register():
+    global _handle
+    _handle = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), 'WINDOW', 'POST_VIEW')
+    bpy.app.handlers.load_post.append(_on_load)
+
+
+def unregister():
+    global _handle
+    if _handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_handle, 'WINDOW')
+        _handle = None
+    if _on_load in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(_on_load)
+    STATE.__init__()                    # drops the renderer: its GPU objects are freed with it

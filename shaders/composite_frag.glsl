@@ -1,0 +1,9 @@
+/* Viewport composite: the enabled lobes' premultiplied radiance over the scene (ALPHA_PREMULT blend). */
+void main()
+{
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  vec4 r = texelFetch(u_r, p, 0);
+  vec4 tt = texelFetch(u_tt, p, 0);
+  vec4 trt = texelFetch(u_trt, p, 0);
+  o_color = vec4(r.rgb * u_lobes.x + tt.rgb * u_lobes.y + trt.rgb * u_lobes.z, r.a);
+}

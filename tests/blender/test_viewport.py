@@ -1,0 +1,104 @@
+"""The viewport overlay, called offscreen with given matrices over a GPUOffScreen.draw_view3d of the
+scene (the bpy module never runs draw handlers, PLATFORM.md §2.7)."""
+import bpy
+import gpu
+import numpy as np
+import pytest
+import support
+
+import hair_lookdev
+from hair_lookdev.addon import extract, groom, viewport
+
+SIZE = 64
+
+
+@pytest.fixture
+def lookdev_scene(clean_scene):
+    hair_lookdev.register()
+    scene = clean_scene
+    world = bpy.data.worlds.new("World")
+    world.use_nodes = True
+    tex = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
+    tex.image = bpy.data.images.load(support.hdri_path("forest"))
+    world.node_tree.links.new(tex.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    scene.world = world
+    xs = np.linspace(-0.4, 0.4, 9)
+    points = 8
+    pos = np.zeros((len(xs), points, 3), np.float32)
+    pos[..., 0] = xs[:, None]
+    pos[..., 2] = np.linspace(0.45, -0.45, points)[None]
+    hair = groom.make_curves_object("Hair", pos.reshape(-1, 3), np.arange(len(xs) + 1) * points,
+                                    np.full(len(xs) * points, 0.02, np.float32))
+    mesh = bpy.data.meshes.new("Wall")                   # covers x > 0, in front of the hair (y = -0.5)
+    mesh.from_pydata([(0.05, -0.5, -1.0), (1.0, -0.5, -1.0), (1.0, -0.5, 1.0), (0.05, -0.5, 1.0)], [],
+                     [(0, 1, 2, 3)])
+    mesh.update()
+    scene.collection.objects.link(bpy.data.objects.new("Wall", mesh))
+    bpy.context.view_layer.update()
+    yield scene, hair
+    hair_lookdev.unregister()
+
+
+def view3d_space():
+    for screen in bpy.data.screens:
+        for area in screen.areas:
+            if area.type == 'VIEW_3D':
+                region = next(r for r in area.regions if r.type == 'WINDOW')
+                return area.spaces[0], region
+    raise RuntimeError("no 3D viewport in the factory screens")
+
+
+def draw(scene, with_overlay):
+    view = extract.look_at((0.0, -3.0, 0.0), (0.0, 0.0, 0.0))
+    proj = extract.perspective(np.radians(25.0), 1.0, 0.5, 10.0)
+    space, region = view3d_space()
+    off = gpu.types.GPUOffScreen(SIZE, SIZE, format='RGBA32F')
+    from mathutils import Matrix
+    off.draw_view3d(scene, bpy.context.view_layer, space, region, Matrix(view.tolist()), Matrix(proj.tolist()),
+                    do_color_management=False)
+    with off.bind():
+        fb = gpu.state.active_framebuffer_get()
+        if with_overlay:
+            depth = viewport.scene_depth_texture(fb, SIZE, SIZE)
+            viewport.draw_objects(scene, bpy.context.evaluated_depsgraph_get(), view, proj, SIZE, SIZE, depth)
+        buf = fb.read_color(0, 0, SIZE, SIZE, 4, 0, 'FLOAT')
+    buf.dimensions = SIZE * SIZE * 4
+    off.free()
+    return np.asarray(buf, np.float32).reshape(SIZE, SIZE, 4)[::-1].copy()
+
+
+def test_overlay_draws_hair_hidden_behind_a_mesh_in_front(lookdev_scene):
+    scene, hair = lookdev_scene
+    hair.hair_look.enabled = True
+    assert hair.display_type == 'BOUNDS'                # Blender's own hair drawing hidden
+    plain = draw(scene, False)
+    over = draw(scene, True)
+    changed = np.abs(over[..., :3] - plain[..., :3]).max(-1) > 1e-4
+    left, right = changed[:, : SIZE // 2 - 4], changed[:, SIZE // 2 + 4:]
+    assert left.mean() > 0.05, "hair visible where nothing is in front"
+    assert right.mean() == 0.0, "hair must be hidden behind the wall"
+    assert np.all(np.isfinite(over))
+    hair.hair_look.enabled = False
+    assert hair.display_type == 'TEXTURED'
+
+
+def test_parameter_edit_redraw_does_not_rebuild_or_refit(lookdev_scene, monkeypatch):
+    scene, hair = lookdev_scene
+    hair.hair_look.enabled = True
+    draw(scene, True)
+    renderer = viewport.STATE.renderer
+    before = dict(vars(renderer.counters))
+    fits = []
+    real_fit = viewport.srbf.fit_srbf_cached
+    monkeypatch.setattr(viewport.srbf, "fit_srbf_cached", lambda *a, **k: fits.append(1) or real_fit(*a, **k))
+    hair.hair_look.absorption = (3.0, 2.0, 1.0)
+    draw(scene, True)
+    draw(scene, True)                                    # nothing changed: no upload at all
+    after = vars(renderer.counters)
+    assert after["uniform_updates"] == before["uniform_updates"] + 1
+    for k in ("batch_builds", "table_uploads", "shader_compiles"):
+        assert after[k] == before[k]
+    assert not fits, "a parameter edit must not refit the environment"
+    hair.location.x += 0.1                                # a transform rebuilds only this object's buffers
+    draw(scene, True)
+    assert vars(renderer.counters)["batch_builds"] == before["batch_builds"] + 1
