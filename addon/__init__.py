@@ -1,11 +1,11 @@
-"""The Blender layer of hair_lookdev: registration of its settings, panel and viewport overlay.
+"""The Blender layer of hair_lookdev: registration of its settings, panel, viewport overlay and CLI command.
 
 ``register()`` touches no ``bpy.data`` (PLATFORM.md §1.3); everything that needs scene data is
 deferred to the first draw or operator call.
 """
-from . import properties, ui, viewport
+from . import cli, operators, properties, ui, viewport
 
-_CLASSES = properties.CLASSES + ui.CLASSES
+_CLASSES = properties.CLASSES + operators.CLASSES + ui.CLASSES
 
 
 def register():
@@ -14,10 +14,12 @@ def register():
         bpy.utils.register_class(cls)
     properties.register()
     viewport.register()
+    cli.register()
 
 
 def unregister():
     import bpy
+    cli.unregister()
     viewport.unregister()
     properties.unregister()
     for cls in reversed(_CLASSES):

@@ -1,6 +1,8 @@
 """The look-dev panel in the 3D viewport sidebar (tab "Hair Look")."""
 import bpy
 
+from . import viewport
+
 
 class HAIRLOOK_PT_panel(bpy.types.Panel):
     bl_space_type = 'VIEW_3D'
@@ -40,6 +42,13 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         if look.environment == 'FILE':
             col.prop(look, "environment_file")
         col.prop(look, "n_lights")
+        layout.operator("hair_look.refit")
+        fitted = viewport.STATE.lights.get(context.object.name)
+        if fitted is not None:
+            report = fitted[2]
+            box = layout.box()
+            box.label(text=f"{report.n_lights} lights, fit error {report.rel_l2:.3f}")
+            box.label(text=f"fit {'cache hit' if report.cache_hit else 'computed'} in {report.seconds:.2f} s")
 
 
 CLASSES = (HAIRLOOK_PT_panel,)

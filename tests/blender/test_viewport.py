@@ -102,3 +102,12 @@ def test_parameter_edit_redraw_does_not_rebuild_or_refit(lookdev_scene, monkeypa
     hair.location.x += 0.1                                # a transform rebuilds only this object's buffers
     draw(scene, True)
     assert vars(renderer.counters)["batch_builds"] == before["batch_builds"] + 1
+
+
+def test_refit_operator_reports_the_fit(lookdev_scene):
+    scene, hair = lookdev_scene
+    bpy.context.view_layer.objects.active = hair
+    with bpy.context.temp_override(object=hair):
+        assert bpy.ops.hair_look.refit() == {'FINISHED'}
+    key, lights, report = viewport.STATE.lights[hair.name]
+    assert report.n_lights == len(lights.lam) and 0.0 < report.rel_l2 < 1.0

@@ -1,0 +1,86 @@
+"""The batch render command: frames of an animated groom to layered EXRs, and clean failures."""
+import os
+
+import bpy
+import numpy as np
+import OpenEXR
+import pytest
+import support
+
+import hair_lookdev
+from hair_lookdev.addon import cli, groom
+
+
+@pytest.fixture
+def blend_file(clean_scene, tmp_path):
+    scene = clean_scene
+    pos, offsets, radius = groom.straight_groom(300)
+    hair = groom.make_curves_object("Swatch", pos, offsets, radius * 20)
+    hair.location = (0.0, 0.0, 0.0)
+    hair.keyframe_insert("location", frame=1)
+    hair.location = (0.05, 0.0, 0.0)
+    hair.keyframe_insert("location", frame=3)
+    cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+    scene.collection.objects.link(cam)
+    cam.location = (0.0, -0.6, 0.0)
+    cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    scene.camera = cam
+    world = bpy.data.worlds.new("World")
+    world.use_nodes = True
+    tex = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
+    tex.image = bpy.data.images.load(support.hdri_path("courtyard"))
+    world.node_tree.links.new(tex.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    scene.world = world
+    path = str(tmp_path / "groom.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    yield path
+    if hasattr(bpy.types.Object, "hair_look"):
+        hair_lookdev.unregister()
+
+
+def run(*args):
+    return cli.main(["render", *args])
+
+
+def test_three_frames_to_layered_exr(blend_file, tmp_path, capsys):
+    out = str(tmp_path / "frames")
+    assert run(blend_file, "--frames", "1-3", "--resolution", "48x48", "--output", out, "--lights", "8") == 0
+    log = capsys.readouterr().out
+    assert log.count("frame ") == 3
+    beauties = []
+    for frame in (1, 2, 3):
+        path = os.path.join(out, f"frame_{frame:04d}.exr")
+        channels = OpenEXR.File(path).parts[0].channels
+        assert {"R.RGBA", "TT.RGBA", "TRT.RGBA", "beauty.RGBA"} <= set(channels), set(channels)
+        b = channels["beauty.RGBA"].pixels
+        assert np.all(np.isfinite(b)) and b[..., 3].max() > 0.1
+        beauties.append(b)
+        assert os.path.isfile(path[:-4] + ".png")
+    assert np.abs(beauties[0] - beauties[2]).max() > 1e-3, "the animated groom moves between frames"
+    mtime = os.path.getmtime(os.path.join(out, "frame_0002.exr"))
+    assert run(blend_file, "--frames", "1-3", "--resolution", "48x48", "--output", out, "--lights", "8",
+               "--skip-existing") == 0
+    assert os.path.getmtime(os.path.join(out, "frame_0002.exr")) == mtime
+
+
+@pytest.mark.parametrize("args, reason", [
+    (("--camera", "NoSuchCamera"), "no camera"),
+    (("--frames", "5-2"), "bad frame range"),
+    (("--frames", "one"), "bad frame range"),
+    (("--resolution", "big"), "bad resolution"),
+    (("--env", "/nonexistent/map.exr"), "environment file not found"),
+])
+def test_failures_exit_non_zero_with_one_line(blend_file, tmp_path, capsys, args, reason):
+    assert run(blend_file, "--output", str(tmp_path / "x"), *args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and reason in err[0]
+
+
+def test_missing_blend_file(tmp_path, capsys):
+    assert run(str(tmp_path / "missing.blend")) == 1
+    assert "blend file not found" in capsys.readouterr().err
+
+
+def test_help_exits_zero(capsys):
+    assert cli.main(["render", "--help"]) == 0
+    assert "--frames" in capsys.readouterr().out
