@@ -22,6 +22,10 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.active = look.enabled
+        row = layout.row(align=True)
+        row.menu("HAIRLOOK_MT_presets", text="Presets")
+        row.operator("hair_look.export_cycles", text="", icon='EXPORT')
+        row.operator("hair_look.import_cycles", text="", icon='IMPORT')
         col = layout.column(heading="Lobes")
         row = col.row(align=True)
         for lobe in ("R", "TT", "TRT"):

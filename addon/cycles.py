@@ -1,0 +1,64 @@
+"""Cycles export and import: a Principled Hair BSDF material from the look settings, and back.
+
+The mapping (``precompute/principled.py``, ALGORITHM.md §11) makes the viewport look and a Cycles
+render start from the same values; the models differ, so the match is approximate.
+"""
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+
+from ..precompute import principled
+from ..precompute.params import DEG
+
+
+def _color_absorption(color, radial_roughness):
+    """§11 COLOR parametrisation: sigma = (ln C / f(beta_n))^2 per channel."""
+    x = radial_roughness
+    f = 5.969 - 0.215 * x + 2.532 * x ** 2 - 10.73 * x ** 3 + 5.574 * x ** 4 + 0.245 * x ** 5
+    return tuple((math.log(max(c, 1e-6)) / f) ** 2 for c in color[:3])
+
+
+def export_material(obj, look):
+    """A new material with a Principled Hair BSDF (Chiang, absorption) set from ``look``, on ``obj``."""
+    mat = bpy.data.materials.new(f"{obj.name} Hair Look")
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    for node in list(nodes):
+        if node.bl_idname != 'ShaderNodeOutputMaterial':
+            nodes.remove(node)
+    out = next(n for n in nodes if n.bl_idname == 'ShaderNodeOutputMaterial')
+    hair = nodes.new('ShaderNodeBsdfHairPrincipled')
+    hair.model = 'CHIANG'
+    hair.parametrization = 'ABSORPTION'
+    for name, value in principled.to_principled(look.to_params()).items():
+        hair.inputs[name].default_value = value
+    mat.node_tree.links.new(hair.outputs[0], out.inputs["Surface"])
+    obj.data.materials.append(mat)
+    return mat
+
+
+def import_material(mat, look) -> None:
+    """Set ``look`` from the first Principled Hair BSDF of ``mat``."""
+    if mat is None or mat.node_tree is None:
+        raise ValueError("the object has no node material: add a Principled Hair BSDF material first")
+    node = next((n for n in mat.node_tree.nodes if n.bl_idname == 'ShaderNodeBsdfHairPrincipled'), None)
+    if node is None:
+        raise ValueError(f"material {mat.name!r} has no Principled Hair BSDF node")
+    i = node.inputs
+    if node.parametrization == 'ABSORPTION':
+        sigma = tuple(i["Absorption Coefficient"].default_value)
+    elif node.parametrization == 'MELANIN':
+        sigma = principled.melanin_absorption(i["Melanin"].default_value, i["Melanin Redness"].default_value)
+    else:
+        sigma = _color_absorption(tuple(i["Color"].default_value), i["Radial Roughness"].default_value)
+    coat = i["Coat"].default_value if "Coat" in i else 0.0
+    prm = principled.from_principled(sigma, i["Roughness"].default_value, coat, i["Offset"].default_value,
+                                     i["IOR"].default_value)
+    look.absorption = np.minimum(np.asarray(prm.sigma_a), 1000.0).tolist()
+    for lobe in ("R", "TT", "TRT"):
+        setattr(look, "shift_" + lobe, getattr(prm, "alpha_" + lobe) / DEG)
+        setattr(look, "width_" + lobe, getattr(prm, "beta_" + lobe) / DEG)
+    look.ior = prm.eta
