@@ -90,51 +90,44 @@ class HAIRLOOK_OT_preset_apply(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class HAIRLOOK_OT_preset_import(bpy.types.Operator):
+class _PresetFile:
+    """A JSON preset file chosen in the file browser."""
+    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
+    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
+
+    poll = HAIRLOOK_OT_refit.poll
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {'RUNNING_MODAL'}
+
+    def execute(self, context):
+        from . import presets
+        try:
+            self.transfer(presets, context.object)
+        except (presets.PresetError, OSError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class HAIRLOOK_OT_preset_import(_PresetFile, bpy.types.Operator):
     """Apply a look preset from a JSON file"""
     bl_idname = "hair_look.preset_import"
     bl_label = "Import Preset"
     bl_options = {'REGISTER', 'UNDO'}
-    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
-    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
 
-    poll = HAIRLOOK_OT_refit.poll
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {'RUNNING_MODAL'}
-
-    def execute(self, context):
-        from . import presets
-        try:
-            presets.apply(context.object.hair_look, presets.load(self.filepath))
-        except presets.PresetError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return {'FINISHED'}
+    def transfer(self, presets, obj):
+        presets.apply(obj.hair_look, presets.load(self.filepath))
 
 
-class HAIRLOOK_OT_preset_export(bpy.types.Operator):
+class HAIRLOOK_OT_preset_export(_PresetFile, bpy.types.Operator):
     """Save the look settings as a JSON preset"""
     bl_idname = "hair_look.preset_export"
     bl_label = "Export Preset"
-    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
-    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
 
-    poll = HAIRLOOK_OT_refit.poll
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {'RUNNING_MODAL'}
-
-    def execute(self, context):
-        from . import presets
-        try:
-            presets.save(context.object.hair_look, self.filepath, context.object.name)
-        except OSError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return {'FINISHED'}
+    def transfer(self, presets, obj):
+        presets.save(obj.hair_look, self.filepath, obj.name)
 
 
 class HAIRLOOK_MT_presets(bpy.types.Menu):

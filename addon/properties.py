@@ -5,8 +5,6 @@ Per object rather than per material: a Curves object's hair material comes from 
 cached buffers and the SRBF fit follow the object.  Values are in artist units (degrees); the model
 gets radians through ``to_params``.
 """
-from __future__ import annotations
-
 import math
 import warnings
 

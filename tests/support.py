@@ -32,3 +32,14 @@ def groom_like_frames(n=48, seed=3):
     wo = np.stack([np.cos(el) * np.cos(vaz), np.cos(el) * np.sin(vaz), np.sin(el)], -1)
     v = np.cross(u, rng.normal(size=(n, 3)))
     return u, v / np.linalg.norm(v, axis=-1, keepdims=True), wo
+
+
+def world_with_hdri(name):
+    """A Blender world lit by one of the bundled HDRIs through an Environment Texture."""
+    import bpy
+    world = bpy.data.worlds.new("World")
+    world.use_nodes = True
+    tex = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
+    tex.image = bpy.data.images.load(hdri_path(name))
+    world.node_tree.links.new(tex.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    return world

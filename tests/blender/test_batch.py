@@ -25,12 +25,7 @@ def blend_file(clean_scene, tmp_path):
     cam.location = (0.0, -0.6, 0.0)
     cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
     scene.camera = cam
-    world = bpy.data.worlds.new("World")
-    world.use_nodes = True
-    tex = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
-    tex.image = bpy.data.images.load(support.hdri_path("courtyard"))
-    world.node_tree.links.new(tex.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
-    scene.world = world
+    scene.world = support.world_with_hdri("courtyard")
     path = str(tmp_path / "groom.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     yield path

@@ -130,3 +130,20 @@ def test_import_without_hair_material_is_a_clear_error(hair):
     mat.use_nodes = True
     with pytest.raises(ValueError, match="Principled Hair"):
         cycles.import_material(mat, hair.hair_look)
+
+
+def test_operators_run_from_a_script(hair, tmp_path):
+    bpy.context.view_layer.objects.active = hair
+    path = str(tmp_path / "op.json")
+    with bpy.context.temp_override(object=hair):
+        assert bpy.ops.hair_look.preset_apply(name="auburn") == {'FINISHED'}
+        auburn = snapshot(hair.hair_look)
+        assert bpy.ops.hair_look.preset_export(filepath=path) == {'FINISHED'}
+        assert bpy.ops.hair_look.preset_apply(name="blond") == {'FINISHED'}
+        assert bpy.ops.hair_look.preset_import(filepath=path) == {'FINISHED'}
+        assert snapshot(hair.hair_look) == auburn
+        assert bpy.ops.hair_look.export_cycles() == {'FINISHED'}
+        hair.active_material_index = len(hair.data.materials) - 1
+        assert bpy.ops.hair_look.import_cycles() == {'FINISHED'}
+        with pytest.raises(RuntimeError):
+            bpy.ops.hair_look.preset_apply(name="no-such-look")

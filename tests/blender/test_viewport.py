@@ -16,12 +16,7 @@ SIZE = 64
 def lookdev_scene(clean_scene):
     hair_lookdev.register()
     scene = clean_scene
-    world = bpy.data.worlds.new("World")
-    world.use_nodes = True
-    tex = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
-    tex.image = bpy.data.images.load(support.hdri_path("forest"))
-    world.node_tree.links.new(tex.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
-    scene.world = world
+    scene.world = support.world_with_hdri("forest")
     xs = np.linspace(-0.4, 0.4, 9)
     points = 8
     pos = np.zeros((len(xs), points, 3), np.float32)
