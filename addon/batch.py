@@ -17,6 +17,7 @@ import numpy as np
 from ..precompute import images, srbf
 from ..precompute.envmap import EnvMap
 from . import extract
+from .paths import user_cache
 from .renderer import HairRenderer, beauty
 
 
@@ -145,7 +146,7 @@ def render_frames(scene, args, log=print) -> list:
             prm, lobes, n_lights = settings_of(obj)
             n = args.lights or n_lights
             if n not in fitted:
-                lights, _ = srbf.fit_srbf_cached(env, n)
+                lights, _ = srbf.fit_srbf_cached(env, n, user_cache())
                 fitted[n] = lights.rotated(rotation).scaled(strength)
             renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
             renderer.set_lighting(prm, fitted[n], lobes)

@@ -15,6 +15,7 @@ import numpy as np
 from ..precompute import tables as tables_mod
 from ..precompute.params import LOBES
 from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
+from .paths import user_cache
 
 MAX_LIGHTS = 128
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
@@ -122,7 +123,7 @@ class HairRenderer:
     def __init__(self, tabs=None):
         ensure_gpu_context()
         self.counters = Counters()
-        self._tables = tabs if tabs is not None else tables_mod.load_or_bake()[0]
+        self._tables = tabs if tabs is not None else tables_mod.load_or_bake(user_cache())[0]
         self._gbuffer_shader = self._compile_ribbons("hair G-buffer", "gbuffer_frag.glsl",
                                                      ("o_tangent", "o_normal", "o_view", "o_sigma", "o_lobe"))
         self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))

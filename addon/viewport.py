@@ -16,6 +16,7 @@ import numpy as np
 from ..precompute import srbf
 from ..precompute.envmap import EnvMap
 from . import extract
+from .paths import user_cache
 from .renderer import HairRenderer
 
 
@@ -82,7 +83,7 @@ def lights_for(obj, scene):
         env, rotation, strength = EnvMap.from_file(look.environment_file), np.eye(3), 1.0
     else:
         env, rotation, strength = extract.environment_from_world(scene.world)
-    lights, report = srbf.fit_srbf_cached(env, look.n_lights)
+    lights, report = srbf.fit_srbf_cached(env, look.n_lights, user_cache())
     lights = lights.rotated(rotation).scaled(strength)
     STATE.lights[obj.name] = (key, lights, report)
     return lights, report
