@@ -13,8 +13,7 @@ import math
 import numpy as np
 
 from . import marschner
-from .gaussians import (circ_integral_kappa, circ_product, circ_product_factor, linear_quadrature,
-                        width_from_energy, wrap)
+from .gaussians import circ_integral_kappa, circ_product, circ_product_factor, linear_quadrature, wrap
 from .params import LOBES
 
 SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -93,6 +92,13 @@ def fresnel_normal(eta_p, eta_pp):
     return 0.5 * (np.square((eta_p - 1.0) / (eta_p + 1.0)) + np.square((eta_pp - 1.0) / (eta_pp + 1.0)))
 
 
+def tabulated_width(tables, a, E):
+    """§3.7 via the width table: (a_out, kappa) with a_out I(kappa) = E exactly; kappa = 0 for rho >= 0.99."""
+    rho = np.clip(E / (2.0 * math.pi * a), 1e-6, 0.99)
+    kappa = np.where(rho >= 0.99, 0.0, tables.width(rho) / (2.0 * math.pi * np.square(rho)))
+    return E / circ_integral_kappa(kappa), kappa
+
+
 def tt_lobe(prm, tables, theta_d, sigma_a):
     """§5.2 TT: one circular Gaussian at pi with the analytic peak and an energy-exact width, per channel."""
     eta = prm.eta
@@ -100,7 +106,7 @@ def tt_lobe(prm, tables, theta_d, sigma_a):
     sigma_p = absorption_exponent(sigma_a, eta, theta_d)
     energy = series_energy(tables.h_tt(eta, np.abs(theta_d)), 1.0, sigma_p, eta_p)
     peak = (np.square(1.0 - fresnel_normal(eta_p, eta_pp)) / (4.0 * (1.0 - 1.0 / eta_p)))[..., None]
-    a, kappa = width_from_energy(np.broadcast_to(peak, energy.shape), np.maximum(energy, 0.0))
+    a, kappa = tabulated_width(tables, peak, np.maximum(energy, 0.0))
     return a * np.exp(-2.0 * sigma_p), kappa
 
 

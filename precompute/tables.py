@@ -22,10 +22,10 @@ import numpy as np
 import OpenEXR
 
 from . import cache as cache_mod
-from .gaussians import legendre_rule, wrap
+from .gaussians import legendre_rule, width_from_energy, wrap
 from .marschner import bravais, fresnel_ext, fresnel_int, phi_of_h
 
-TABLE_VERSION = 1
+TABLE_VERSION = 2
 LAM_MIN = 0.005                         # smallest tabulated width; u(LAM_MIN) is the first texel row
 U_MIN = LAM_MIN / (1.0 + LAM_MIN)
 K_MAX = 6                               # powers |cos(phi/2)|^k, k = 0..6 (§5.2 R polynomial)
@@ -44,6 +44,8 @@ ANGLE_F = Axis("mu_or_delta", 0.0, math.pi, 64)
 U_F = Axis("u_lambda", U_MIN, 1.0, 64)
 PHI_B = Axis("phi", 0.0, math.pi, 256)
 ROW_B = Axis("row_k_div_4", 0.0, 1.0, 2)
+RHO_W = Axis("rho", 0.0, 0.99, 1024)     # width solve: rho = E / (2 pi a) of a circular lobe (§3.7)
+ROW_W = Axis("row", 0.0, 1.0, 2)        # two identical rows (a 1D table as a 2D texture)
 
 # name -> (x axis = texture width, y axis = texture height, RGBA channel meaning; '-' = spare, 0)
 LAYOUT = {
@@ -55,6 +57,7 @@ LAYOUT = {
     "r_1": (THETA_D, ETA, ("r4", "r5", "r6", "-")),
     "phi_psi": (ANGLE_F, U_F, ("PHI_F", "PSI", "-", "-")),
     "b_k": (PHI_B, ROW_B, ("B0|B4", "B1|B5", "B2|B6", "B3|-")),
+    "width": (RHO_W, ROW_W, ("KAPPA_2PI_RHO2", "-", "-", "-")),
 }
 
 
@@ -139,6 +142,14 @@ def b_k_values(phi):
     return np.einsum("...m,...mk->...k", w, _cos_powers(phi[..., None] - x)) / math.pi
 
 
+def width_values(rho):
+    """§3.7 width solve as a table [PROP]: kappa(rho) 2 pi rho^2 (-> 1 as rho -> 0, the Gaussian rule),
+    from the 4-iteration solve of gaussians.width_from_energy with a = 1, E = 2 pi rho."""
+    rho = np.maximum(np.asarray(rho, dtype=np.float64), 1e-6)
+    _, kappa = width_from_energy(np.ones_like(rho), 2.0 * math.pi * rho)
+    return kappa * 2.0 * math.pi * rho * rho
+
+
 def _h_quadrature(eta_p, eta_pp):
     """Nodes h = sin(gamma), weights dh on gamma in [0, pi/2] (§8), split at the kink of the p-TIR angle
     asin(eta'') where eta'' < 1, else at pi/4."""
@@ -205,6 +216,7 @@ def bake_tables():
         "r_1": _rgba(*r_k[4:]),
         "phi_psi": _rgba(phi_f_values(angle_f, lam_f), psi_values(lam_f, angle_f)),
         "b_k": _rgba(*np.stack([b_k[:4], np.concatenate([b_k[4:], np.zeros_like(b_k[:1])])], axis=1)),
+        "width": _rgba(np.repeat(width_values(_nodes(RHO_W))[None], ROW_W.n, axis=0)),
     }
     return Tables(textures)
 
@@ -317,6 +329,11 @@ class Tables:
         """Arc fraction Ψ(lambda, |wrap Delta|) (§7.4)."""
         lam, delta = _f32(lam, delta)
         return self._fetch("phi_psi", _angle(delta), _width(lam))[..., 1]
+
+    def width(self, rho):
+        """kappa(rho) 2 pi rho^2 of the §3.7 width solve, rho = E / (2 pi a) in [0, 0.99]."""
+        (rho,) = _f32(rho)
+        return self._fetch("width", rho, np.zeros_like(rho))[..., 0]
 
     def b_k(self, phi):
         """B_k(|wrap phi|), k = 0..6 -> (..., 7) (§7.4): row 0 holds k = 0..3, row 1 k = 4..6."""

@@ -116,17 +116,3 @@ vec3 linear_segment(float x0, float x1, vec3 f0, vec3 f1, float mu, float lam)
   float dg = gauss(x1, mu, lam) - gauss(x0, mu, lam);
   return a * gauss_integral(x0, x1, mu, lam) - 0.5 * q * lam * lam * dg;
 }
-
-/* §3.7: energy-exact width, returns (a_out, kappa); kappa = 0 when rho >= 0.99 */
-vec2 width_from_energy(float a, float E)
-{
-  float rho = clamp(E / (TWO_PI * a), 1.0e-6, 0.99);
-  float rho2 = rho * rho;
-  float kappa = 1.0 / (TWO_PI * rho2);
-  for (int i = 0; i < 4; i++) {
-    float b = i0e(kappa);
-    kappa = max(kappa * b * b / rho2, 0.1);
-  }
-  kappa = (rho >= 0.99) ? 0.0 : kappa;
-  return vec2(E / circ_integral_kappa(kappa), kappa);
-}

@@ -87,6 +87,14 @@ float fresnel_normal(float eta_p, float eta_pp)
   return 0.5 * (a * a + b * b);
 }
 
+/* §3.7 via the width table: (a_out, kappa) with a_out I(kappa) = E; kappa = 0 for rho >= 0.99 */
+vec2 tabulated_width(float a, float E)
+{
+  float rho = clamp(E / (TWO_PI * a), 1.0e-6, 0.99);
+  float kappa = (rho >= 0.99) ? 0.0 : width_table(rho) / (TWO_PI * rho * rho);
+  return vec2(E / circ_integral_kappa(kappa), kappa);
+}
+
 /* §5.3 TT: one circular Gaussian at pi, analytic peak, energy-exact width, per channel */
 vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
 {
@@ -98,7 +106,7 @@ vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kap
   vec3 atten = exp(-2.0 * sigma_p);
   vec3 out_v;
   for (int c = 0; c < 3; c++) {
-    vec2 lobe = width_from_energy(peak, energy[c]);
+    vec2 lobe = tabulated_width(peak, energy[c]);
     out_v[c] = circular_lobe_against_srbf(lobe.x * atten[c], PI, lobe.y, phi_o, phi_j, kappa_p);
   }
   return out_v;

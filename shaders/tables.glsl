@@ -60,3 +60,9 @@ void r_k(float eta, float theta_d, out vec4 r0, out vec4 r1)
   r0 = table_fetch(tex_r_0, TABLE_AXES_r_0_X, TABLE_AXES_r_0_Y, abs(theta_d), eta);
   r1 = table_fetch(tex_r_1, TABLE_AXES_r_1_X, TABLE_AXES_r_1_Y, abs(theta_d), eta);
 }
+
+/* kappa(rho) 2 pi rho^2 of the §3.7 width solve, rho = E / (2 pi a) */
+float width_table(float rho)
+{
+  return table_fetch(tex_width, TABLE_AXES_width_X, TABLE_AXES_width_Y, rho, 0.0).r;
+}

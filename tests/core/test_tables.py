@@ -458,3 +458,16 @@ def test_unwritable_cache_still_yields_tables(tables, counting_bake, tmp_path, m
         with pytest.warns(T.TableCacheWarning):
             got, info = T.load_or_bake(str(tmp_path / "full"))
         assert got.hash == tables.hash and not os.listdir(tmp_path / "full")
+
+
+def test_width_table_matches_the_direct_solve():
+    """The tabulated §3.7 width solve: kappa within 1e-3 (relative, via lambda) of 4 direct iterations,
+    for rho off the texel grid in [1e-4, 0.985]."""
+    from hair_lookdev.precompute.gaussians import width_from_energy
+    tabs = T.bake_tables()
+    rho = np.random.default_rng(9).uniform(1e-4, 0.985, 2000)
+    _, kappa = width_from_energy(np.ones_like(rho), 2 * np.pi * rho)
+    got = tabs.width(rho).astype(np.float64) / (2 * np.pi * rho ** 2)
+    lam_err = np.abs(np.sqrt(kappa / got) - 1.0)
+    print(f"\nwidth table: max lambda error {lam_err.max():.2e}")
+    assert lam_err.max() <= 1e-3
