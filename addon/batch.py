@@ -97,8 +97,8 @@ def settings_of(obj):
     look = getattr(obj, "hair_look", None)
     if look is None:
         from ..precompute.params import HairParams
-        return HairParams(), ("R", "TT", "TRT"), 30
-    return look.to_params(), look.lobes() or ("R",), look.n_lights
+        return HairParams(), ("R", "TT", "TRT"), 30, (1.0, 1.0, 1.0)
+    return look.to_params(), look.lobes() or ("R",), look.n_lights, look.gains()
 
 
 def environment(scene, env_path):
@@ -143,7 +143,7 @@ def render_frames(scene, args, log=print) -> list:
         view_proj, eye, pixel = extract.camera_view(scene, cam, width, height)
         total = None
         for obj in scene_hair(scene):
-            prm, lobes, n_lights = settings_of(obj)
+            prm, lobes, n_lights, gains = settings_of(obj)
             n = args.lights or n_lights
             if n not in fitted:
                 lights, _ = srbf.fit_srbf_cached(env, n, user_cache())
@@ -151,7 +151,7 @@ def render_frames(scene, args, log=print) -> list:
             renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
             renderer.set_lighting(prm, fitted[n], lobes)
             layers = renderer.render(view_proj, eye, width, height, pixel, key=obj.name)
-            layers["beauty"] = beauty(layers)
+            layers["beauty"] = beauty(layers, gains)
             total = layers if total is None else {k: over(v, total[k]) for k, v in layers.items()}
         images.write_exr(path, total)
         if args.png:

@@ -16,7 +16,8 @@ VERSION = 1
 MAX_BYTES = 1 << 20
 LIBRARY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "presets")
 KEYS = ("shift_R", "shift_TT", "shift_TRT", "width_R", "width_TT", "width_TRT", "absorption", "ior",
-        "eccentricity", "glint", "caustic_width", "lobe_R", "lobe_TT", "lobe_TRT")
+        "eccentricity", "glint", "caustic_width", "lobe_R", "lobe_TT", "lobe_TRT",
+        "gain_R", "gain_TT", "gain_TRT")
 
 
 class PresetError(ValueError):

@@ -64,6 +64,12 @@ class HairLookSettings(bpy.types.PropertyGroup):
     lobe_R: bpy.props.BoolProperty(name="R", default=True, update=_redraw, description="Primary reflection")
     lobe_TT: bpy.props.BoolProperty(name="TT", default=True, update=_redraw, description="Transmission")
     lobe_TRT: bpy.props.BoolProperty(name="TRT", default=True, update=_redraw, description="Internal reflection")
+    gain_R: bpy.props.FloatProperty(name="R Gain", default=1.0, min=0.0, max=100.0, soft_max=4.0, update=_redraw,
+                                    description="Scale of the R lobe in the beauty")
+    gain_TT: bpy.props.FloatProperty(name="TT Gain", default=1.0, min=0.0, max=100.0, soft_max=4.0, update=_redraw,
+                                     description="Scale of the TT lobe in the beauty")
+    gain_TRT: bpy.props.FloatProperty(name="TRT Gain", default=1.0, min=0.0, max=100.0, soft_max=4.0,
+                                      update=_redraw, description="Scale of the TRT lobe in the beauty")
     n_lights: bpy.props.IntProperty(name="SRBF Lights", default=30, min=1, max=128, soft_min=10, soft_max=64,
                                     description="Number of spherical Gaussian lights fitted to the environment",
                                     update=_redraw)
@@ -76,6 +82,10 @@ class HairLookSettings(bpy.types.PropertyGroup):
 
     def lobes(self):
         return tuple(t for t in ("R", "TT", "TRT") if getattr(self, "lobe_" + t))
+
+    def gains(self):
+        """Per-lobe weights of the beauty (0 for a disabled lobe)."""
+        return tuple(float(getattr(self, "gain_" + t)) * getattr(self, "lobe_" + t) for t in ("R", "TT", "TRT"))
 
     def to_params(self) -> HairParams:
         """Model parameters in radians, clamped to the model's limits with a warning (old files, scripts)."""

@@ -109,11 +109,12 @@ def _ribbon_indices(offsets: np.ndarray) -> np.ndarray:
     return np.stack([a, a + 1, b, a + 1, b + 1, b], -1).reshape(-1, 3).astype(np.int32)
 
 
-def beauty(images):
-    """R + TT + TRT with the common alpha: (H, W, 4) premultiplied."""
+def beauty(images, gains=(1.0, 1.0, 1.0)):
+    """Gain-weighted R + TT + TRT with the common alpha: (H, W, 4) premultiplied."""
     out = images["R"].copy()
-    for t in ("TT", "TRT"):
-        out[..., :3] += images[t][..., :3]
+    out[..., :3] *= gains[0]
+    for t, g in zip(("TT", "TRT"), gains[1:]):
+        out[..., :3] += g * images[t][..., :3]
     return out
 
 

@@ -34,6 +34,7 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
             col = layout.column(align=True)
             col.prop(look, "shift_" + lobe)
             col.prop(look, "width_" + lobe)
+            col.prop(look, "gain_" + lobe)
         col = layout.column(align=True)
         col.prop(look, "absorption")
         col.prop(look, "ior")
@@ -53,6 +54,8 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
             box = layout.box()
             box.label(text=f"{report.n_lights} lights, fit error {report.rel_l2:.3f}")
             box.label(text=f"fit {'cache hit' if report.cache_hit else 'computed'} in {report.seconds:.2f} s")
+        if viewport.STATE.frame_seconds is not None:
+            layout.label(text=f"last frame {viewport.STATE.frame_seconds * 1e3:.0f} ms")
 
 
 CLASSES = (HAIRLOOK_PT_panel,)

@@ -9,6 +9,7 @@ only when they change.
 from __future__ import annotations
 
 import hashlib
+import time
 
 import bpy
 import numpy as np
@@ -29,6 +30,7 @@ class LookdevState:
         self.lights = {}            # object name -> (environment key, SRBFLights, FitReport)
         self.lighting = {}          # object name -> (params, lights key, lobes) last uploaded
         self.ubo_owner = None       # whose lighting the uniform buffer holds
+        self.frame_seconds = None   # time of the last overlay draw
 
     def renderer_get(self):
         if self.renderer is None:
@@ -111,8 +113,12 @@ def hair_objects(scene):
 
 
 def draw_objects(scene, depsgraph, view, proj, width, height, scene_depth=None):
-    """Draw every enabled hair object over the bound framebuffer (view/proj as in RegionView3D)."""
+    """Draw every enabled hair object over the bound framebuffer (view/proj as in RegionView3D).
+    Objects deleted or switched off since the last draw lose their buffers."""
+    t0 = time.perf_counter()
     objects = hair_objects(scene)
+    for name in set(STATE.geometry) - {o.name for o in objects}:
+        STATE.forget(name)
     if not objects:
         return
     view_proj, eye, pixel = extract.view_from_matrices(np.array(view), np.array(proj), height)
@@ -120,8 +126,8 @@ def draw_objects(scene, depsgraph, view, proj, width, height, scene_depth=None):
         renderer = sync_object(obj, scene, depsgraph)
         _, textures = renderer.render_textures(view_proj, eye, width, height, pixel, key=obj.name,
                                                scene_depth=scene_depth)
-        look = obj.hair_look
-        renderer.composite(textures, tuple(float(getattr(look, "lobe_" + t)) for t in ("R", "TT", "TRT")))
+        renderer.composite(textures, obj.hair_look.gains())
+    STATE.frame_seconds = time.perf_counter() - t0
 
 
 def scene_depth_texture(framebuffer, width, height):
@@ -136,7 +142,7 @@ def _draw_callback():
     import gpu
     context = bpy.context
     region, rv3d = context.region, context.region_data
-    if rv3d is None or not hair_objects(context.scene):
+    if rv3d is None or not (hair_objects(context.scene) or STATE.geometry):
         return
     saved = (gpu.state.depth_test_get(), gpu.state.depth_mask_get(), gpu.state.blend_get())
     try:

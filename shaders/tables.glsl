@@ -61,8 +61,12 @@ void r_k(float eta, float theta_d, out vec4 r0, out vec4 r1)
   r1 = table_fetch(tex_r_1, TABLE_AXES_r_1_X, TABLE_AXES_r_1_Y, abs(theta_d), eta);
 }
 
-/* kappa(rho) 2 pi rho^2 of the §3.7 width solve, rho = E / (2 pi a) */
+/* kappa(rho) 2 pi rho^2 of the §3.7 width solve, rho = E / (2 pi a): a 1D table, its rows identical,
+ * so the bilinear fetch reduces to two texels of row 0 */
 float width_table(float rho)
 {
-  return table_fetch(tex_width, TABLE_AXES_width_X, TABLE_AXES_width_Y, rho, 0.0).r;
+  vec2 c = table_coordinate(rho, TABLE_AXES_width_X);
+  int i = int(c.x);
+  int j = min(i + 1, int(TABLE_AXES_width_X.z) - 1);
+  return texelFetch(tex_width, ivec2(i, 0), 0).r * (1.0 - c.y) + texelFetch(tex_width, ivec2(j, 0), 0).r * c.y;
 }

@@ -106,3 +106,14 @@ def test_refit_operator_reports_the_fit(lookdev_scene):
         assert bpy.ops.hair_look.refit() == {'FINISHED'}
     key, lights, report = viewport.STATE.lights[hair.name]
     assert report.n_lights == len(lights.lam) and 0.0 < report.rel_l2 < 1.0
+
+
+def test_switching_the_look_off_frees_the_objects_buffers(lookdev_scene):
+    scene, hair = lookdev_scene
+    hair.hair_look.enabled = True
+    draw(scene, True)
+    assert hair.name in viewport.STATE.geometry and viewport.STATE.frame_seconds > 0
+    hair.hair_look.enabled = False
+    draw(scene, True)
+    assert hair.name not in viewport.STATE.geometry
+    assert hair.name not in viewport.STATE.renderer._batches
