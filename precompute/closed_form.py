@@ -22,7 +22,6 @@ WIDE_SRBF = 0.5                 # §5.4 step 1: wide path above this bandwidth
 COS_MIN = 1e-3                  # §10.2
 RATIO_MAX = 4.0                 # §10.2: cos^2(theta_i)/cos^2(theta_d) <= 4
 MAX_SEGMENTS = 8                # §5.4 step 2: n in {2, 4, 8}; all three share the 9 nodes of n = 8
-LOBE_INDEX = {"R": 0, "TT": 1, "TRT": 2}
 
 
 def hair_frame(w, u, v):
