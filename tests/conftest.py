@@ -12,6 +12,10 @@ PACKAGE = "hair_lookdev"
 # Before any `import bpy` (tests/blender): keep Blender's user files out of the real home.
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="hl_user_"))
 os.environ.setdefault("MESA_SHADER_CACHE_DIR", os.path.join(ROOT, ".cache", "mesa"))
+try:
+    os.makedirs(os.environ["MESA_SHADER_CACHE_DIR"], exist_ok=True)
+except OSError:                          # a read-only checkout: Mesa then runs without its cache
+    pass
 # Table and fit caches of the test run go to a private folder, not the user's cache.
 os.environ.setdefault("HAIR_LOOKDEV_CACHE", tempfile.mkdtemp(prefix="hl_cache_"))
 
