@@ -13,7 +13,7 @@ import numpy as np
 from ..precompute.envmap import EnvMap
 from .renderer import HairGeometry
 
-DEFAULT_RADIUS = 0.00004            # 40 micrometres (in metres), Blender's hair default radius scale
+DEFAULT_RADIUS = 0.00004            # metres: a human hair radius (40 micrometres) where none is given
 SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
 LOBE_ATTRIBUTES = ("shift_scale", "width_scale", "ior")   # per-point or per-curve FLOAT modifiers
 LOBE_DEFAULTS = (1.0, 1.0, 0.0)      # no change; IOR 0 means the global IOR
@@ -30,17 +30,21 @@ def _read(collection, attr, n, width, dtype=np.float32):
 
 
 def _attribute(curves, name):
-    """(values (n, k) float32, domain) of a Curves attribute, or None."""
+    """(values (n, k) float32, domain) of a Curves attribute, or None (with a warning when the
+    attribute exists but has a domain or type that cannot drive a parameter)."""
     a = curves.attributes.get(name)
-    if a is None or a.domain not in ('POINT', 'CURVE'):
+    if a is None:
         return None
     n = len(a.data)
-    if a.data_type == 'FLOAT':
-        return _read(a.data, "value", n, 1)[:, None], a.domain
-    if a.data_type in ('FLOAT_VECTOR',):
-        return _read(a.data, "vector", n, 3), a.domain
-    if a.data_type in ('FLOAT_COLOR',):
-        return _read(a.data, "color", n, 4)[:, :3], a.domain
+    if a.domain in ('POINT', 'CURVE'):
+        if a.data_type == 'FLOAT':
+            return _read(a.data, "value", n, 1)[:, None], a.domain
+        if a.data_type == 'FLOAT_VECTOR':
+            return _read(a.data, "vector", n, 3), a.domain
+        if a.data_type == 'FLOAT_COLOR':
+            return _read(a.data, "color", n, 4)[:, :3], a.domain
+    warnings.warn(f"attribute {name!r} ({a.data_type} on {a.domain}) is ignored: use a float, vector or "
+                  "colour attribute on points or curves", ExtractionWarning, stacklevel=3)
     return None
 
 

@@ -173,3 +173,14 @@ def test_world_without_an_environment_texture_is_a_clear_error(clean_scene):
     world.use_nodes = True
     with pytest.raises(ValueError, match="Environment Texture"):
         extract.environment_from_world(world)
+
+
+def test_an_attribute_of_the_wrong_type_is_ignored_with_a_warning(clean_scene):
+    pos, offsets, radius = vertical_strands([0.0, 0.2], 0.01)
+    obj = groom.make_curves_object("Typed", pos, offsets, radius)
+    obj.data.attributes.new("ior", 'INT', 'CURVE')
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
+    assert any("'ior'" in str(w.message) and issubclass(w.category, ExtractionWarning) for w in caught)
+    np.testing.assert_array_equal(geom.lobe[:, 2], 0.0)        # the global IOR stays in force
