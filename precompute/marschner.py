@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .gaussians import legendre_rule
+from .gaussians import legendre_rule, wrap
 from .params import LOBES
 
 PI = math.pi
@@ -41,11 +41,6 @@ def _dtype(*xs):
 def _arrays(*xs):
     dt = _dtype(*xs)
     return [np.asarray(x, dtype=dt) for x in xs]
-
-
-def _wrap(x):
-    """wrap(x) in [-pi, pi), floor based (section 1.1)."""
-    return x - TWO_PI * np.floor((x + PI) / TWO_PI)
 
 
 def _unit_gauss(x, beta):
@@ -230,7 +225,7 @@ def n_p_roots(p, theta_d, phi, eta, sigma_a):
     if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(theta_d))):
         raise MarschnerError("phi and theta_d must be finite: check the directions and the hair frame")
     eta_p, eta_pp = bravais(eta, theta_d)
-    valid, gamma = _roots(p, eta_p, _wrap(phi))
+    valid, gamma = _roots(p, eta_p, wrap(phi))
     at = [np.broadcast_to(a[..., None, None], valid.shape)[valid] for a in (eta_p, eta_pp, eta, theta_d)]
     h = np.sin(gamma)
     weight = np.zeros(valid.shape, phi.dtype)
@@ -246,7 +241,7 @@ def n_p_roots(p, theta_d, phi, eta, sigma_a):
 def n_r(theta_d, phi, eta):
     """Closed-form N_R = |cos(phi/2)| F(eta', eta'', phi/2) / 4 (section 2.6); |.| absorbs wrap round-off at +-pi."""
     theta_d, phi, eta = _arrays(theta_d, phi, eta)
-    half = 0.5 * _wrap(phi)
+    half = 0.5 * wrap(phi)
     eta_p, eta_pp = bravais(eta, theta_d)
     return 0.25 * np.abs(np.cos(half)) * fresnel_ext(eta_p, eta_pp, half)
 
@@ -302,7 +297,7 @@ def n_trt(theta_d, phi, prm, phi_h=0.0):
     theta_d, phi, phi_h = np.broadcast_arrays(*_arrays(theta_d, phi, phi_h))
     es, phi_c, t, amp = _trt_setup(theta_d, prm, phi_h)
     sigma = prm.sigma().astype(theta_d.dtype)
-    x = _wrap(phi)
+    x = wrap(phi)
     raw = n_p_roots(2, theta_d[..., None], phi[..., None], es[..., None], sigma)
     glint = _unit_gauss(x - phi_c, prm.w_c) + _unit_gauss(x + phi_c, prm.w_c)
     return raw * _notch(x, phi_c, t, prm.w_c)[..., None] + amp * glint[..., None]
@@ -348,7 +343,7 @@ def scattering(wi, wo, u, v, prm, lobe=None):
     theta_i, phi_i = hair_angles(wi, u, v)
     theta_o, phi_o = hair_angles(wo, u, v)
     theta_h, theta_d = 0.5 * (theta_i + theta_o), 0.5 * (theta_o - theta_i)
-    phi, phi_h = _wrap(phi_o - phi_i), 0.5 * (phi_i + phi_o)
+    phi, phi_h = wrap(phi_o - phi_i), 0.5 * (phi_i + phi_o)
     scale = prm.s_M / np.maximum(np.cos(theta_d), COS_MIN) ** 2
     total = 0.0
     for t in lobes:
@@ -390,7 +385,7 @@ def _h_quadrature(p, theta_d, prm, phi_h, n_h):
     gamma, weight = _gamma_nodes(eta_pp, n_h)
     h = np.sin(gamma)
     eta_p, eta_pp = eta_p[..., None], eta_pp[..., None]
-    phi = _wrap(_phi_gamma(p, gamma, eta_p))
+    phi = wrap(_phi_gamma(p, gamma, eta_p))
     fresnel_part = _fresnel_weight(p, h, eta_p, eta_pp) * (0.5 * weight * np.cos(gamma))
     path = _absorption_path(p, h, eta[..., None], theta_d[..., None], eta_p)
     return phi, fresnel_part[..., None] * np.exp(-prm.sigma().astype(dt) * path[..., None])
