@@ -140,7 +140,7 @@ def render_frames(scene, args, log=print) -> list:
         scene.frame_set(frame)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         renderer.set_occluders(mesh_triangles(scene, depsgraph))
-        view_proj, eye, pixel = extract.camera_view(scene, cam, width, height)
+        view_proj, eye, pixel = extract.camera_view(cam, width, height)
         total = None
         for obj in scene_hair(scene):
             prm, lobes, n_lights, gains = settings_of(obj)

@@ -80,7 +80,8 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
     import bpy
     os.makedirs(output, exist_ok=True)
     t_start = time.perf_counter()
-    scene, hair, cam, head = build_scene(bundled_hdri(hdri), n_strands)
+    hdri_path = bundled_hdri(hdri)
+    scene, hair, cam, head = build_scene(hdri_path, n_strands)
     t0 = time.perf_counter()
     env, rotation, strength = extract.environment_from_world(scene.world)
     geom = extract.hair_from_object(hair, bpy.context.evaluated_depsgraph_get())
@@ -96,7 +97,7 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
     renderer.set_occluders(head)
     prm = HairParams()
     renderer.set_lighting(prm, lights)
-    view_proj, eye, pixel = extract.camera_view(scene, cam, size, size)
+    view_proj, eye, pixel = extract.camera_view(cam, size, size)
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -121,7 +122,7 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
 | item | value |
 |---|---|
 | scene | head + {geom.n_curves} strands x {len(geom.positions) // max(geom.n_curves, 1)} points, camera 50 mm |
-| HDRI | `{os.path.basename(bundled_hdri(hdri))}` {env.shape[1]}x{env.shape[0]} (world Environment Texture) |
+| HDRI | `{os.path.basename(hdri_path)}` {env.shape[1]}x{env.shape[0]} (world Environment Texture) |
 | SRBF lights | {fit.n_lights} of {fit.n_requested} requested, fit {fit.seconds:.2f} s (cache {'hit' if fit.cache_hit else 'miss'}) |
 | fit error | relative L2 {fit.rel_l2:.3f}, log-RMSE {fit.log_rmse:.3f}, power ratio {fit.power_ratio:.3f} |
 | tables | {'loaded from cache' if tinfo['cache_hit'] else 'baked'} in {tinfo['seconds'] * 1e3:.0f} ms |

@@ -155,7 +155,7 @@ def _per_point(curves, name, counts, width, default=None):
     return np.repeat(values, counts, axis=0) if domain == 'CURVE' else values
 
 
-def camera_view(scene, camera, width, height):
+def camera_view(camera, width, height):
     """(view_proj (4, 4), eye (4,), pixel_factor) of a camera object at a resolution."""
     import bpy
     dg = bpy.context.evaluated_depsgraph_get()

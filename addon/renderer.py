@@ -1,9 +1,10 @@
 """The one GPU hair renderer: viewport, batch renders and tests all go through ``HairRenderer``.
 
-Deferred layout (PLATFORM.md §8): a G-buffer pass rasterises camera-facing ribbons (tangent +
-coverage, major axis, direction to the viewer, per-strand absorption), then one full-screen pass
-evaluates the closed form of ``shaders/single_scattering.glsl`` once per covered pixel and writes the
-R, TT and TRT lobes to three float targets.  Parameters and lights live in one std140 uniform buffer,
+Deferred layout (PLATFORM.md §8): occluders (and, in the viewport, the scene's depth) go into the
+depth buffer; a coverage pass sums every strand's optical depth; a G-buffer pass keeps the nearest
+strand's camera-facing ribbon (tangent, major axis, direction to the viewer, per-strand overrides);
+then one full-screen pass evaluates the closed form of ``shaders/single_scattering.glsl`` once per
+hair pixel and writes the R, TT and TRT lobes to three float targets.  Parameters and lights live in one std140 uniform buffer,
 so a parameter edit is a buffer update and a redraw; geometry is uploaded once per groom change.
 """
 from __future__ import annotations
@@ -164,10 +165,14 @@ class HairRenderer:
                           ('VEC4', "v_sigma"), ('VEC4', "v_lobe")):
             io.smooth(kind, var)
         info.vertex_out(io)
+        return self._compile(name, info, outputs, "gbuffer_vert.glsl", shader_source(fragment))
+
+    def _compile(self, name, info, outputs, vertex, fragment_source):
+        """Finish a create-info (VEC4 outputs, vertex file, fragment source), compile and count it."""
         for slot, out in enumerate(outputs):
             info.fragment_out(slot, 'VEC4', out)
-        info.vertex_source(shader_source("gbuffer_vert.glsl"))
-        info.fragment_source(shader_source(fragment))
+        info.vertex_source(shader_source(vertex))
+        info.fragment_source(fragment_source)
         self.counters.shader_compiles += 1
         return compile_shader(name, info)
 
@@ -176,11 +181,8 @@ class HairRenderer:
         info = gpu.types.GPUShaderCreateInfo()
         info.push_constant('MAT4', "u_view_proj")
         info.vertex_in(0, 'VEC3', "a_pos")
-        info.fragment_out(0, 'VEC4', "o_tau")
-        info.vertex_source(shader_source("occluder_vert.glsl"))
-        info.fragment_source(shader_source("occluder_frag.glsl"))
-        self.counters.shader_compiles += 1
-        return compile_shader("occluder", info)
+        return self._compile("occluder", info, ("o_tau",), "occluder_vert.glsl",
+                             shader_source("occluder_frag.glsl"))
 
     def _compile_fullscreen(self, name, fragment, samplers, vec4_constants, outputs, writes_depth=False):
         """A full-screen-triangle shader with the given samplers, vec4 push constants and outputs."""
@@ -191,14 +193,9 @@ class HairRenderer:
         for constant in vec4_constants:
             info.push_constant('VEC4', constant)
         info.vertex_in(0, 'VEC2', "a_corner")
-        for slot, out in enumerate(outputs):
-            info.fragment_out(slot, 'VEC4', out)
         if writes_depth:
             info.depth_write('ANY')
-        info.vertex_source(shader_source("fullscreen_vert.glsl"))
-        info.fragment_source(shader_source(fragment))
-        self.counters.shader_compiles += 1
-        return compile_shader(name, info)
+        return self._compile(name, info, outputs, "fullscreen_vert.glsl", shader_source(fragment))
 
     def _compile_shading(self):
         import gpu
@@ -208,13 +205,9 @@ class HairRenderer:
         for slot, name in enumerate(list(tables_mod.LAYOUT) + list(GBUFFER)):
             info.sampler(slot, 'FLOAT_2D', name if name.startswith("gb_") else "tex_" + name)
         info.vertex_in(0, 'VEC2', "a_corner")
-        for slot, name in enumerate(("o_r", "o_tt", "o_trt")):
-            info.fragment_out(slot, 'VEC4', name)
-        info.vertex_source(shader_source("fullscreen_vert.glsl"))
-        info.fragment_source(table_axis_defines() + shader_source(
-            "gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl", "shade_frag.glsl"))
-        self.counters.shader_compiles += 1
-        return compile_shader("hair closed-form shading", info)
+        return self._compile("hair closed-form shading", info, ("o_r", "o_tt", "o_trt"), "fullscreen_vert.glsl",
+                             table_axis_defines() + shader_source("gaussians.glsl", "marschner.glsl", "tables.glsl",
+                                                                  "single_scattering.glsl", "shade_frag.glsl"))
 
     # ---------------------------------------------------------------- state updates
 
@@ -267,8 +260,8 @@ class HairRenderer:
     # ---------------------------------------------------------------- passes
 
     def _target(self, key, width, height, n_colour, depth, shared_depth=None):
-        """(framebuffer, colour textures) cached per size; depth=True makes a depth texture, or
-        shared_depth attaches an existing one."""
+        """(framebuffer, colour textures, depth texture or None) cached per size; depth=True makes a
+        depth texture, or shared_depth attaches an existing one."""
         k = (key, width, height)
         if k not in self._targets:
             gpu = self._gpu
@@ -277,14 +270,14 @@ class HairRenderer:
                 gpu.types.GPUTexture((width, height), format='DEPTH_COMPONENT32F') if depth else None)
             fb = gpu.types.GPUFrameBuffer(depth_slot=depth_tex, color_slots=colours)
             self._targets[k] = (fb, colours, depth_tex)
-        return self._targets[k][:2]
+        return self._targets[k]
 
     def _shade(self, gbuffer, width, height):
         """Full-screen closed-form pass over G-buffer textures -> (framebuffer, R/TT/TRT textures)."""
         if self._ubo is None:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
-        fb, _ = self._target("shade", width, height, 3, False)
+        fb, colours, _ = self._target("shade", width, height, 3, False)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
@@ -299,7 +292,7 @@ class HairRenderer:
                 shader.uniform_sampler(name, tex)
             self._fullscreen.draw(shader)
         self.counters.frames += 1
-        return self._target("shade", width, height, 3, False)
+        return fb, colours
 
     @staticmethod
     def _read(fb, width, height):
@@ -307,8 +300,9 @@ class HairRenderer:
             return {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(LOBES)}
 
     def _draw_ribbons(self, shader, batch, view_proj, eye, pixel_factor):
+        """view_proj as the column-major list uniform_float takes."""
         shader.bind()
-        shader.uniform_float("u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
+        shader.uniform_float("u_view_proj", view_proj)
         shader.uniform_float("u_eye", [float(x) for x in eye])
         shader.uniform_float("u_pixel", [float(pixel_factor), 0.0, 0.0, 0.0])
         batch.draw(shader)
@@ -325,9 +319,9 @@ class HairRenderer:
         ``scene_depth`` (an R32F texture of the viewport's depth) hides the hair behind the scene."""
         gpu = self._gpu
         batch = self._batches.get(key)
-        fb, gbuffer = self._target("gbuffer", width, height, 5, True)
-        depth = self._targets[("gbuffer", width, height)][2]
-        cov_fb, (coverage,) = self._target("coverage", width, height, 1, False, depth)
+        view_proj = np.asarray(view_proj, np.float32).T.ravel().tolist()      # column-major for the GPU
+        fb, gbuffer, depth = self._target("gbuffer", width, height, 5, True)
+        cov_fb, (coverage,), _ = self._target("coverage", width, height, 1, False, depth)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
@@ -344,8 +338,7 @@ class HairRenderer:
             if self._occluders is not None:     # occluder depth and holdout mark
                 gpu.state.depth_test_set('LESS_EQUAL')
                 self._occluder_shader.bind()
-                self._occluder_shader.uniform_float(
-                    "u_view_proj", np.asarray(view_proj, np.float32).T.ravel().tolist())
+                self._occluder_shader.uniform_float("u_view_proj", view_proj)
                 self._occluders.draw(self._occluder_shader)
         if batch is not None:
             with cov_fb.bind():                 # summed optical depth of every strand before the occluders

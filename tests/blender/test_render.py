@@ -139,7 +139,7 @@ def test_camera_matrices_from_a_blender_camera(clean_scene):
     cam.location = (0.0, -3.0, 0.0)
     cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
     bpy.context.view_layer.update()
-    vp, eye, pf = extract.camera_view(clean_scene, cam, 64, 64)
+    vp, eye, pf = extract.camera_view(cam, 64, 64)
     np.testing.assert_allclose(eye[:3], (0.0, -3.0, 0.0), atol=1e-6)
     centre = vp @ np.array([0.0, 0.0, 0.0, 1.0])
     np.testing.assert_allclose(centre[:2] / centre[3], (0.0, 0.0), atol=1e-6)
