@@ -1,29 +1,37 @@
 """Operators of the look-dev panel."""
 import bpy
 
-from . import viewport
+from . import cycles, presets, viewport
 
 
-class HAIRLOOK_OT_refit(bpy.types.Operator):
-    """Fit the SRBF lights to the hair object's environment again and redraw"""
-    bl_idname = "hair_look.refit"
-    bl_label = "Bake / Refit"
-    bl_options = {'REGISTER'}
+class _OnHairObject:
+    """Runs on the active hair object; a ValueError or OSError becomes an error report and cancels."""
 
     @classmethod
     def poll(cls, context):
         return context.object is not None and context.object.type == 'CURVES'
 
     def execute(self, context):
-        obj = context.object
+        try:
+            self.run(context, context.object)
+        except (ValueError, OSError) as e:
+            self.report({'ERROR'}, str(e).splitlines()[0])
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class HAIRLOOK_OT_refit(_OnHairObject, bpy.types.Operator):
+    """Fit the SRBF lights to the hair object's environment again and redraw"""
+    bl_idname = "hair_look.refit"
+    bl_label = "Bake / Refit"
+    bl_options = {'REGISTER'}
+
+    def run(self, context, obj):
         wm = context.window_manager
         wm.progress_begin(0, 1)
         try:
             viewport.STATE.lights.pop(obj.name, None)
             _, report = viewport.lights_for(obj, context.scene)
-        except (ValueError, OSError) as e:
-            self.report({'ERROR'}, str(e).splitlines()[0])
-            return {'CANCELLED'}
         finally:
             wm.progress_end()
         self.report({'INFO'}, f"{report.n_lights} SRBF lights, relative L2 {report.rel_l2:.3f} "
@@ -31,84 +39,51 @@ class HAIRLOOK_OT_refit(bpy.types.Operator):
         for area in context.screen.areas if context.screen else ():
             if area.type == 'VIEW_3D':
                 area.tag_redraw()
-        return {'FINISHED'}
 
 
-class HAIRLOOK_OT_export_cycles(bpy.types.Operator):
+class HAIRLOOK_OT_export_cycles(_OnHairObject, bpy.types.Operator):
     """Build a Cycles material (Principled Hair BSDF) from the look and add it to the object"""
     bl_idname = "hair_look.export_cycles"
     bl_label = "Export to Cycles"
     bl_options = {'REGISTER', 'UNDO'}
 
-    poll = HAIRLOOK_OT_refit.poll
-
-    def execute(self, context):
-        from . import cycles
-        mat = cycles.export_material(context.object, context.object.hair_look)
+    def run(self, context, obj):
+        mat = cycles.export_material(obj, obj.hair_look)
         self.report({'INFO'}, f"material {mat.name!r} added")
-        return {'FINISHED'}
 
 
-class HAIRLOOK_OT_import_cycles(bpy.types.Operator):
+class HAIRLOOK_OT_import_cycles(_OnHairObject, bpy.types.Operator):
     """Read the object's Principled Hair BSDF material into the look settings"""
     bl_idname = "hair_look.import_cycles"
     bl_label = "Import from Cycles"
     bl_options = {'REGISTER', 'UNDO'}
 
-    poll = HAIRLOOK_OT_refit.poll
-
-    def execute(self, context):
-        from . import cycles
-        obj = context.object
-        try:
-            cycles.import_material(obj.active_material, obj.hair_look)
-        except ValueError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return {'FINISHED'}
+    def run(self, context, obj):
+        cycles.import_material(obj.active_material, obj.hair_look)
 
 
-class HAIRLOOK_OT_preset_apply(bpy.types.Operator):
+class HAIRLOOK_OT_preset_apply(_OnHairObject, bpy.types.Operator):
     """Apply a bundled look preset"""
     bl_idname = "hair_look.preset_apply"
     bl_label = "Apply Preset"
     bl_options = {'REGISTER', 'UNDO'}
     name: bpy.props.StringProperty()
 
-    poll = HAIRLOOK_OT_refit.poll
-
-    def execute(self, context):
-        from . import presets
+    def run(self, context, obj):
         path = presets.library().get(self.name)
-        try:
-            if path is None:
-                raise presets.PresetError(f"no bundled preset named {self.name!r}")
-            presets.apply(context.object.hair_look, presets.load(path))
-        except presets.PresetError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return {'FINISHED'}
+        if path is None:
+            raise presets.PresetError(f"no bundled preset named {self.name!r}")
+        presets.apply(obj.hair_look, presets.load(path))
 
 
-class _PresetFile:
+class _PresetFile(_OnHairObject):
     """A JSON preset file chosen in the file browser."""
     filepath: bpy.props.StringProperty(subtype='FILE_PATH')
     filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
 
-    poll = HAIRLOOK_OT_refit.poll
-
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
         return {'RUNNING_MODAL'}
-
-    def execute(self, context):
-        from . import presets
-        try:
-            self.transfer(presets, context.object)
-        except (presets.PresetError, OSError) as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return {'FINISHED'}
 
 
 class HAIRLOOK_OT_preset_import(_PresetFile, bpy.types.Operator):
@@ -117,7 +92,7 @@ class HAIRLOOK_OT_preset_import(_PresetFile, bpy.types.Operator):
     bl_label = "Import Preset"
     bl_options = {'REGISTER', 'UNDO'}
 
-    def transfer(self, presets, obj):
+    def run(self, context, obj):
         presets.apply(obj.hair_look, presets.load(self.filepath))
 
 
@@ -126,7 +101,7 @@ class HAIRLOOK_OT_preset_export(_PresetFile, bpy.types.Operator):
     bl_idname = "hair_look.preset_export"
     bl_label = "Export Preset"
 
-    def transfer(self, presets, obj):
+    def run(self, context, obj):
         presets.save(obj.hair_look, self.filepath, obj.name)
 
 
@@ -134,7 +109,6 @@ class HAIRLOOK_MT_presets(bpy.types.Menu):
     bl_label = "Look Presets"
 
     def draw(self, context):
-        from . import presets
         for name in presets.library():
             self.layout.operator("hair_look.preset_apply", text=name.title()).name = name
         self.layout.separator()
