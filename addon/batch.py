@@ -3,7 +3,7 @@
 Every frame of the range: the scene's hair objects (those with the look enabled, or every Curves
 object when none is) are extracted, the scene's meshes hide them, and the frame is rendered through
 the scene camera with the same renderer as the viewport.  Each frame is written as one EXR with the
-layers R, TT, TRT and beauty (linear, premultiplied) and a PNG (sRGB, Standard view) of the beauty,
+layers R, TT, TRT, MS and beauty (linear, premultiplied) and a PNG (sRGB, Standard view) of the beauty,
 each atomically; ``--skip-existing`` resumes an interrupted sequence.
 """
 from __future__ import annotations
@@ -18,6 +18,7 @@ from ..precompute import images, srbf
 from ..precompute.envmap import EnvMap
 from . import extract
 from .paths import user_cache
+from .opacity_maps import ShadowSettings
 from .renderer import HairRenderer, beauty
 
 
@@ -97,8 +98,9 @@ def settings_of(obj):
     look = getattr(obj, "hair_look", None)
     if look is None:
         from ..precompute.params import HairParams
-        return HairParams(), ("R", "TT", "TRT"), 30, (1.0, 1.0, 1.0)
-    return look.to_params(), look.lobes() or ("R",), look.n_lights, look.gains()
+        return HairParams(), ("R", "TT", "TRT"), 30, (1.0, 1.0, 1.0, 1.0), (True, True, False), ShadowSettings()
+    return (look.to_params(), look.lobes(), look.n_lights, look.gains(),
+            (look.use_multiple, look.use_shadows, look.ms_half_rate), look.shadow_settings())
 
 
 def environment(scene, env_path):
@@ -143,13 +145,14 @@ def render_frames(scene, args, log=print) -> list:
         view_proj, eye, pixel = extract.camera_view(cam, width, height)
         total = None
         for obj in scene_hair(scene):
-            prm, lobes, n_lights, gains = settings_of(obj)
+            prm, lobes, n_lights, gains, (multiple, shadows, renderer.ms_half_rate), renderer.shadow_settings = \
+                settings_of(obj)
             n = args.lights or n_lights
             if n not in fitted:
                 lights, _ = srbf.fit_srbf_cached(env, n, user_cache())
                 fitted[n] = lights.rotated(rotation).scaled(strength)
             renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
-            renderer.set_lighting(prm, fitted[n], lobes)
+            renderer.set_lighting(prm, fitted[n], lobes, multiple, shadows)
             layers = renderer.render(view_proj, eye, width, height, pixel, key=obj.name)
             layers["beauty"] = beauty(layers, gains)
             total = layers if total is None else {k: over(v, total[k]) for k, v in layers.items()}

@@ -1,4 +1,5 @@
-"""Cycles export and import: a Principled Hair BSDF material from the look settings, and back.
+"""Cycles export and import (a Principled Hair BSDF material from the look settings, and back) and
+Cycles reference renders.
 
 The mapping (``precompute/principled.py``, ALGORITHM.md §11) makes the viewport look and a Cycles
 render start from the same values; the models differ, so the match is approximate.
@@ -21,9 +22,9 @@ def _color_absorption(color, radial_roughness):
     return tuple((math.log(max(c, 1e-6)) / f) ** 2 for c in color[:3])
 
 
-def export_material(obj, look):
-    """A new material with a Principled Hair BSDF (Chiang, absorption) set from ``look``, on ``obj``."""
-    mat = bpy.data.materials.new(f"{obj.name} Hair Look")
+def hair_material(name, prm):
+    """A new material with a Principled Hair BSDF (Chiang, absorption parametrisation) set from ``prm``."""
+    mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     nodes = mat.node_tree.nodes
     for node in list(nodes):
@@ -33,11 +34,49 @@ def export_material(obj, look):
     hair = nodes.new('ShaderNodeBsdfHairPrincipled')
     hair.model = 'CHIANG'
     hair.parametrization = 'ABSORPTION'
-    for name, value in principled.to_principled(look.to_params()).items():
-        hair.inputs[name].default_value = value
+    for key, value in principled.to_principled(prm).items():
+        hair.inputs[key].default_value = value
     mat.node_tree.links.new(hair.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def export_material(obj, look):
+    """A Principled Hair material from ``look``, appended to ``obj``'s materials."""
+    mat = hair_material(f"{obj.name} Hair Look", look.to_params())
     obj.data.materials.append(mat)
     return mat
+
+
+def render_reference(scene, path, samples=128, bounces=64):
+    """Render ``scene`` with Cycles as a reference (VALIDATION.md §4.3: CPU, no adaptive sampling, no
+    denoising or clamping, thick curves, transparent film), ``bounces`` 0 for direct light only; writes a
+    32-bit EXR at ``path`` and returns it as (H, W, 4) premultiplied linear RGBA, rows top-down."""
+    scene.render.engine = 'CYCLES'
+    cy = scene.cycles
+    cy.device = 'CPU'
+    cy.samples = samples
+    cy.use_adaptive_sampling = False
+    cy.use_denoising = False
+    cy.sample_clamp_direct = cy.sample_clamp_indirect = 0.0
+    cy.blur_glossy = 0.0
+    cy.max_bounces = cy.glossy_bounces = cy.transmission_bounces = cy.diffuse_bounces = bounces
+    cy.transparent_max_bounces = max(bounces, 64)
+    scene.cycles_curves.shape = 'THICK'
+    scene.render.film_transparent = True
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = 'OPEN_EXR'
+    scene.render.image_settings.color_depth = '32'
+    scene.render.filepath = path
+    with bpy.context.temp_override(scene=scene):
+        bpy.ops.render.render(write_still=True, scene=scene.name)
+    img = bpy.data.images.load(path, check_existing=False)
+    try:
+        w, h = img.size
+        px = np.empty(w * h * 4, np.float32)
+        img.pixels.foreach_get(px)
+    finally:
+        bpy.data.images.remove(img)
+    return px.reshape(h, w, 4)[::-1].copy()
 
 
 def import_material(mat, look) -> None:

@@ -2,8 +2,9 @@
 
 Builds the scene in Blender (head mesh, Curves groom, world with the HDRI, camera), extracts it the
 way the add-on does, fits the SRBF lights, bakes or loads the tables and renders with the GLSL
-closed form.  Writes ``beauty.exr`` (layers R, TT, TRT and the beauty), one PNG per lobe, the map
-and its SRBF fit, the table textures, and ``report.md``.
+closed form: single scattering, per-light self-shadowing and dual-scattering multiple scattering.
+Writes ``beauty.exr`` (layers R, TT, TRT, MS and the beauty), one PNG per output, the map and its SRBF
+fit, the table textures, and ``report.md`` with the frame time of each stage.
 """
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ import numpy as np
 
 from ..precompute import images, srbf, tables
 from ..precompute.cache import write_bytes_atomic
-from ..precompute.params import LOBES, HairParams
+from ..precompute.params import HairParams
 from . import extract, groom
-from .renderer import HairRenderer, beauty
+from .renderer import OUTPUTS, HairRenderer, beauty
 
 BACKGROUND = 0.05                       # linear grey behind the hair in the PNGs
 
@@ -96,13 +97,19 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
     renderer.set_geometry(geom)
     renderer.set_occluders(head)
     prm = HairParams()
-    renderer.set_lighting(prm, lights)
     view_proj, eye, pixel = extract.camera_view(cam, size, size)
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        lobes = renderer.render(view_proj, eye, size, size, pixel)
-        times.append(time.perf_counter() - t0)
+    stages = {}
+    for stage, multiple, shadows in (("single scattering", False, False), ("+ self-shadowing", False, True),
+                                     ("+ multiple scattering", True, True)):
+        renderer.set_lighting(prm, lights, multiple=multiple, shadows=shadows)
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            lobes = renderer.render(view_proj, eye, size, size, pixel)
+            times.append(time.perf_counter() - t0)
+        stages[stage] = times
+    maps = renderer.opacity_maps()
+    t_maps = stages["+ self-shadowing"][0] - min(stages["+ self-shadowing"])
     layers = dict(lobes, beauty=beauty(lobes))
     images.write_exr(os.path.join(output, "beauty.exr"), layers)
     exposure = -float(np.log2(max(np.percentile(layers["beauty"][..., :3].max(-1)[layers["beauty"][..., 3] > 0.5],
@@ -117,6 +124,8 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
                      .radiance(preview.directions), env_exposure)
     write_table_images(tabs, os.path.join(output, "tables"))
 
+    stage_rows = "".join(f"| frame {size}x{size}, {stage} | {min(t):.2f} s best of 3 ({', '.join(f'{x:.2f}' for x in t)}) |\n"
+                         for stage, t in stages.items())
     report = f"""# hair_lookdev demo
 
 | item | value |
@@ -128,12 +137,13 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
 | tables | {'loaded from cache' if tinfo['cache_hit'] else 'baked'} in {tinfo['seconds'] * 1e3:.0f} ms |
 | extraction | {t_extract * 1e3:.0f} ms |
 | renderer start (shaders, table upload) | {t_init:.2f} s |
-| frame {size}x{size} (GPU: this machine's) | {min(times):.2f} s best of 3 ({', '.join(f'{t:.2f}' for t in times)}) |
+{stage_rows}| opacity maps ({fit.n_lights} lights, {renderer.shadow_settings.size}^2 each) | built in about {t_maps:.2f} s (first shadowed frame minus the best), {maps.memory_bytes / 2 ** 20:.0f} MiB |
 | total | {time.perf_counter() - t_start:.1f} s |
 
-Images: `beauty.png` (R + TT + TRT), `{'.png`, `'.join(LOBES)}.png`, `beauty.exr` (linear, premultiplied,
-layers R, TT, TRT, beauty), `env.png` / `env_srbf.png` (the map and its fit), `tables/*.png`.
-Shadows and multiple scattering are not in this version.
+Frame times are on this machine's GPU (no real GPU: Mesa llvmpipe on the CPU cores); multiple scattering
+runs at half rate (2x2 blocks).  Images: `beauty.png` (R + TT + TRT + MS), `{'.png`, `'.join(OUTPUTS)}.png`,
+`beauty.exr` (linear, premultiplied, layers R, TT, TRT, MS, beauty), `env.png` / `env_srbf.png` (the map
+and its fit), `tables/*.png`.
 """
     write_bytes_atomic(os.path.join(output, "report.md"), report.encode())
     print(report)

@@ -1,7 +1,7 @@
 """Small gpu-module helpers: background GPU context, shader compilation with Blender's log, read-back.
 
 PLATFORM.md §2: in background mode the gpu module needs one tiny Workbench render first; compile
-errors raise a bare exception while the log goes to stderr, so it is captured here.
+errors raise a bare exception while the log goes to stdout or stderr, so both are captured here.
 """
 from __future__ import annotations
 
@@ -58,17 +58,24 @@ def shader_source(*names: str) -> str:
 
 
 @contextlib.contextmanager
-def _captured_stderr():
-    """Redirect the C-level stderr into a temporary file; yields a callable returning its text."""
+def _captured_output():
+    """Redirect the C-level stdout and stderr (Blender prints compile logs to either) into a temporary
+    file; yields a callable returning its text."""
+    import sys
     with tempfile.TemporaryFile(mode="w+b") as tmp:
-        saved = os.dup(2)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = [os.dup(1), os.dup(2)]
+        os.dup2(tmp.fileno(), 1)
         os.dup2(tmp.fileno(), 2)
         text = []
         try:
             yield lambda: "".join(text)
         finally:
-            os.dup2(saved, 2)
-            os.close(saved)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
             tmp.seek(0)
             text.append(tmp.read().decode("utf-8", "replace"))
 
@@ -78,7 +85,7 @@ def compile_shader(name: str, info):
     import gpu
     log = None
     try:
-        with _captured_stderr() as log:
+        with _captured_output() as log:
             return gpu.shader.create_from_info(info)
     except Exception as e:                      # Blender raises a bare Exception on compile errors
         text = log() if log is not None else ""

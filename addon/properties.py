@@ -70,6 +70,28 @@ class HairLookSettings(bpy.types.PropertyGroup):
                                      description="Scale of the TT lobe in the beauty")
     gain_TRT: bpy.props.FloatProperty(name="TRT Gain", default=1.0, min=0.0, max=100.0, soft_max=4.0,
                                       update=_redraw, description="Scale of the TRT lobe in the beauty")
+    use_single: bpy.props.BoolProperty(name="Single Scattering", default=True, update=_redraw,
+                                        description="R, TT and TRT (the enabled lobes) under the SRBF lights")
+    use_multiple: bpy.props.BoolProperty(name="Multiple Scattering", default=True, update=_redraw,
+                                          description="Dual scattering (global forward + local backscatter): "
+                                                      "light hair brightens and saturates")
+    use_shadows: bpy.props.BoolProperty(name="Self-Shadowing", default=True, update=_redraw,
+                                         description="Per-light deep opacity maps darken hair behind hair")
+    density_front: bpy.props.FloatProperty(name="Forward Density", default=_DEFAULT.d_f, min=0.0, max=1.0,
+                                           update=_redraw,
+                                           description="Dual scattering d_f: how much forward-scattered light survives")
+    density_back: bpy.props.FloatProperty(name="Backward Density", default=_DEFAULT.d_b, min=0.0, max=1.0,
+                                          update=_redraw, description="Dual scattering d_b: strength of backscatter")
+    gain_MS: bpy.props.FloatProperty(name="MS Gain", default=1.0, min=0.0, max=100.0, soft_max=4.0, update=_redraw,
+                                     description="Scale of the multiple scattering in the beauty")
+    ms_half_rate: bpy.props.BoolProperty(
+        name="Half-Rate MS", default=True, update=_redraw,
+        description="Evaluate multiple scattering once per 2x2 pixels and upsample: about 3x cheaper, "
+                    "about 10 % RMSE on the MS layer at 512 px (bench/results/ms.md)")
+    shadow_map_size: bpy.props.EnumProperty(
+        name="Shadow Maps", default='256', update=_redraw,
+        items=tuple((str(n), f"{n} px", f"{n} x {n} texels per light") for n in (64, 128, 256, 512)),
+        description="Resolution of each light's opacity map (memory grows with lights x size^2)")
     n_lights: bpy.props.IntProperty(name="SRBF Lights", default=30, min=1, max=128, soft_min=10, soft_max=64,
                                     description="Number of spherical Gaussian lights fitted to the environment",
                                     update=_redraw)
@@ -81,17 +103,25 @@ class HairLookSettings(bpy.types.PropertyGroup):
                                                description="EXR file used when Environment is File")
 
     def lobes(self):
-        return tuple(t for t in ("R", "TT", "TRT") if getattr(self, "lobe_" + t))
+        """The single-scattering lobes to evaluate (none when single scattering is off)."""
+        return tuple(t for t in ("R", "TT", "TRT") if getattr(self, "lobe_" + t) and self.use_single)
 
     def gains(self):
-        """Per-lobe weights of the beauty (0 for a disabled lobe)."""
-        return tuple(float(getattr(self, "gain_" + t)) * getattr(self, "lobe_" + t) for t in ("R", "TT", "TRT"))
+        """Weights of R, TT, TRT and MS in the beauty (0 for what is switched off)."""
+        lobes = self.lobes()
+        return tuple(float(getattr(self, "gain_" + t)) * (t in lobes) for t in ("R", "TT", "TRT")) + (
+            float(self.gain_MS) * self.use_multiple,)
+
+    def shadow_settings(self):
+        from .opacity_maps import ShadowSettings
+        return ShadowSettings(size=int(self.shadow_map_size))
 
     def to_params(self) -> HairParams:
         """Model parameters in radians, clamped to the model's limits with a warning (old files, scripts)."""
         values = dict(alpha_R=self.shift_R * DEG, alpha_TT=self.shift_TT * DEG, alpha_TRT=self.shift_TRT * DEG,
                       beta_R=self.width_R * DEG, beta_TT=self.width_TT * DEG, beta_TRT=self.width_TRT * DEG,
-                      eta=self.ior, ecc=self.eccentricity, k_G=self.glint, w_c=self.caustic_width * DEG)
+                      eta=self.ior, ecc=self.eccentricity, k_G=self.glint, w_c=self.caustic_width * DEG,
+                      d_f=self.density_front, d_b=self.density_back)
         for name, lo, hi in HairParams.LIMITS:
             if name in values:
                 v = values[name]

@@ -3,9 +3,12 @@
 Deferred layout (PLATFORM.md §8): occluders (and, in the viewport, the scene's depth) go into the
 depth buffer; a coverage pass sums every strand's optical depth; a G-buffer pass keeps the nearest
 strand's camera-facing ribbon (tangent, major axis, direction to the viewer, per-strand overrides);
-then one full-screen pass evaluates the closed form of ``shaders/single_scattering.glsl`` once per
-hair pixel and writes the R, TT and TRT lobes to three float targets.  Parameters and lights live in one std140 uniform buffer,
-so a parameter edit is a buffer update and a redraw; geometry is uploaded once per groom change.
+then one full-screen pass evaluates the closed forms of ``shaders/single_scattering.glsl`` and
+``shaders/dual_scattering.glsl`` once per hair pixel and writes the R, TT, TRT and multiple-scattering
+(MS) outputs to four float targets.  Self-shadowing and the hair counts of multiple scattering come
+from per-light deep opacity maps (``opacity_maps``), rebuilt only when the groom or the lights' axes
+and bandwidths change.  Parameters and lights live in one std140 uniform buffer, so a parameter edit
+is a buffer update and a redraw; geometry is uploaded once per groom change.
 """
 from __future__ import annotations
 
@@ -16,11 +19,16 @@ import numpy as np
 from ..precompute import tables as tables_mod
 from ..precompute.params import LOBES
 from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
+from .opacity_maps import Bounds, OpacityMaps, OpacityPasses, ShadowSettings
 from .paths import user_cache
 
 MAX_LIGHTS = 128
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
-GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_coverage")
+MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT = 8, 16, 32
+LOBE_MASK, ALL_FLAGS = 7, 63
+OUTPUTS = LOBES + ("MS",)
+GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_position", "gb_coverage")
+OPACITY = ("om_depth", "om_tau", "om_count")
 OPAQUE_TAU = 80.0                   # optical depth of a fully covered pixel: 1 - exp(-80) = 1 in float32
 UBO_STRUCT = f"""
 struct HairUBO {{
@@ -62,11 +70,13 @@ class Counters:
     table_uploads: int = 0
     batch_builds: int = 0
     uniform_updates: int = 0
+    shadow_builds: int = 0
     frames: int = 0
 
 
-def pack_uniforms(prm, lights, lobes=LOBES) -> np.ndarray:
-    """The std140 HairUBO as float32 (ints stored bit-exact in the counts row)."""
+def pack_uniforms(prm, lights, lobes=LOBES, multiple=True, shadows=True, maps=False) -> np.ndarray:
+    """The std140 HairUBO as float32 (ints stored bit-exact in the counts row): counts = (lights, flags)
+    with flags = lobe bits | MS | shadows applied | opacity maps bound."""
     n = len(lights.lam)
     if n > MAX_LIGHTS:
         raise ValueError(f"{n} SRBF lights exceed the shader's {MAX_LIGHTS}: fit fewer lights")
@@ -76,7 +86,9 @@ def pack_uniforms(prm, lights, lobes=LOBES) -> np.ndarray:
     u[8:11] = np.asarray(prm.sigma_a, np.float32).reshape(3)
     u[12:16] = (prm.ecc, prm.k_G, prm.w_c, prm.d_eta_star)
     u[16:20] = (prm.dh_M, prm.d_f, prm.d_b, 0.0)
-    u[20:24].view(np.int32)[:] = (n, sum(LOBE_BITS[t] for t in lobes), 0, 0)
+    flags = (sum(LOBE_BITS[t] for t in lobes) | (MULTIPLE_BIT if multiple else 0) | (SHADOWS_BIT if shadows else 0)
+             | (MAPS_BIT if maps else 0))
+    u[20:24].view(np.int32)[:] = (n, flags, 0, 0)
     base = 24
     axis_lam = u[base:base + 4 * MAX_LIGHTS].reshape(MAX_LIGHTS, 4)
     axis_lam[:n, :3] = lights.axes
@@ -110,11 +122,11 @@ def _ribbon_indices(offsets: np.ndarray) -> np.ndarray:
     return np.stack([a, a + 1, b, a + 1, b + 1, b], -1).reshape(-1, 3).astype(np.int32)
 
 
-def beauty(images, gains=(1.0, 1.0, 1.0)):
-    """Gain-weighted R + TT + TRT with the common alpha: (H, W, 4) premultiplied."""
+def beauty(images, gains=(1.0, 1.0, 1.0, 1.0)):
+    """Gain-weighted R + TT + TRT + MS with the common alpha: (H, W, 4) premultiplied."""
     out = images["R"].copy()
     out[..., :3] *= gains[0]
-    for t, g in zip(("TT", "TRT"), gains[1:]):
+    for t, g in zip(OUTPUTS[1:], gains[1:]):
         out[..., :3] += g * images[t][..., :3]
     return out
 
@@ -122,24 +134,45 @@ def beauty(images, gains=(1.0, 1.0, 1.0)):
 class HairRenderer:
     """Offscreen deferred hair renderer (background or viewport GPU context)."""
 
-    def __init__(self, tabs=None):
+    def __init__(self, tabs=None, shadow_settings=ShadowSettings(), ms_half_rate=True):
         ensure_gpu_context()
+        import gpu
+        needed = len(tables_mod.LAYOUT) + len(GBUFFER) + len(OPACITY) + 1
+        if gpu.capabilities.max_textures_frag_get() < needed:
+            raise RuntimeError(f"this GPU binds {gpu.capabilities.max_textures_frag_get()} textures per fragment "
+                               f"shader; the hair shading pass needs {needed}: use a GPU/driver with more")
         self.counters = Counters()
+        self.shadow_settings = shadow_settings.validated()
         self._tables = tabs if tabs is not None else tables_mod.load_or_bake(user_cache())[0]
         self._gbuffer_shader = self._compile_ribbons("hair G-buffer", "gbuffer_frag.glsl",
-                                                     ("o_tangent", "o_normal", "o_view", "o_sigma", "o_lobe"))
+                                                     ("o_tangent", "o_normal", "o_view", "o_sigma", "o_lobe",
+                                                      "o_position"))
         self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))
         self._occluder_shader = self._compile_occluder()
         self._depth_prime_shader = self._compile_fullscreen("depth prime", "depth_prime_frag.glsl",
                                                             ("u_scene_depth",), (), ("o_tau",), True)
         self._composite_shader = self._compile_fullscreen("composite", "composite_frag.glsl",
-                                                          ("u_r", "u_tt", "u_trt"), ("u_lobes",), ("o_color",))
+                                                          ("u_r", "u_tt", "u_trt", "u_ms"), ("u_lobes",),
+                                                          ("o_color",))
         self._occluders = None
-        self._shade_shader = self._compile_shading()
+        self._opacity_passes = OpacityPasses(self._compile, MAX_LIGHTS)
+        self._shade_shader = self._compile_shading("hair closed-form shading", "shade_frag.glsl",
+                                                   ("o_r", "o_tt", "o_trt", "o_ms"))
+        self._ms_half_shader = self._compile_shading("hair half-rate multiple scattering", "ms_half_frag.glsl",
+                                                     ("o_ms_half",))
+        self.ms_half_rate = ms_half_rate
         self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
+        self._no_maps = {name: gpu.types.GPUTexture((1, 1), format='R32F' if name == "om_depth" else 'RGBA32F')
+                         for name in OPACITY}
+        self._no_shadow_ubo = gpu.types.GPUUniformBuf(np.zeros(4 * (4 + 3 * MAX_LIGHTS), np.float32))
         self.counters.table_uploads += 1
         self._ubo = None
+        self._ubo_maps = False          # whether the uniform buffer's flags say opacity maps are bound
+        self._lighting = None           # (params, lights, lobes, multiple, shadows) of the uniform buffer
         self._batches = {}
+        self._bounds = {}
+        self._versions = {}
+        self._maps = {}
         self._targets = {}
         import gpu
         from gpu_extras.batch import batch_for_shader
@@ -165,14 +198,16 @@ class HairRenderer:
                           ('VEC4', "v_sigma"), ('VEC4', "v_lobe")):
             io.smooth(kind, var)
         info.vertex_out(io)
-        return self._compile(name, info, outputs, "gbuffer_vert.glsl", shader_source(fragment))
+        return self._compile(name, info, outputs, "gbuffer_vert.glsl", (fragment,))
 
-    def _compile(self, name, info, outputs, vertex, fragment_source):
-        """Finish a create-info (VEC4 outputs, vertex file, fragment source), compile and count it."""
+    def _compile(self, name, info, outputs, vertex, fragments, prefix=""):
+        """Finish a create-info (outputs: names of VEC4s or (type, name) pairs; the vertex file; the
+        fragment files after ``prefix``), compile and count it."""
         for slot, out in enumerate(outputs):
-            info.fragment_out(slot, 'VEC4', out)
+            kind, out = out if isinstance(out, tuple) else ('VEC4', out)
+            info.fragment_out(slot, kind, out)
         info.vertex_source(shader_source(vertex))
-        info.fragment_source(fragment_source)
+        info.fragment_source(prefix + shader_source(*fragments))
         self.counters.shader_compiles += 1
         return compile_shader(name, info)
 
@@ -181,8 +216,7 @@ class HairRenderer:
         info = gpu.types.GPUShaderCreateInfo()
         info.push_constant('MAT4', "u_view_proj")
         info.vertex_in(0, 'VEC3', "a_pos")
-        return self._compile("occluder", info, ("o_tau",), "occluder_vert.glsl",
-                             shader_source("occluder_frag.glsl"))
+        return self._compile("occluder", info, ("o_tau",), "occluder_vert.glsl", ("occluder_frag.glsl",))
 
     def _compile_fullscreen(self, name, fragment, samplers, vec4_constants, outputs, writes_depth=False):
         """A full-screen-triangle shader with the given samplers, vec4 push constants and outputs."""
@@ -195,25 +229,40 @@ class HairRenderer:
         info.vertex_in(0, 'VEC2', "a_corner")
         if writes_depth:
             info.depth_write('ANY')
-        return self._compile(name, info, outputs, "fullscreen_vert.glsl", shader_source(fragment))
+        return self._compile(name, info, outputs, "fullscreen_vert.glsl", (fragment,))
 
-    def _compile_shading(self):
+    def _compile_shading(self, name, main, outputs):
+        """A shading pass: the closed-form library with the fragment main ``main``."""
         import gpu
         info = gpu.types.GPUShaderCreateInfo()
-        info.typedef_source(UBO_STRUCT)
+        info.typedef_source(UBO_STRUCT + self._opacity_passes.struct)
         info.uniform_buf(0, "HairUBO", "hair")
-        for slot, name in enumerate(list(tables_mod.LAYOUT) + list(GBUFFER)):
-            info.sampler(slot, 'FLOAT_2D', name if name.startswith("gb_") else "tex_" + name)
+        info.uniform_buf(1, "ShadowUBO", "shadow")
+        for slot, sampler in enumerate(["tex_" + n for n in tables_mod.LAYOUT] + list(GBUFFER) + list(OPACITY)
+                                       + ["u_ms_half"]):
+            info.sampler(slot, 'FLOAT_2D', sampler)
+        info.push_constant('INT', "u_flags")
+        info.push_constant('INT', "u_ms_upsample")
         info.vertex_in(0, 'VEC2', "a_corner")
-        return self._compile("hair closed-form shading", info, ("o_r", "o_tt", "o_trt"), "fullscreen_vert.glsl",
-                             table_axis_defines() + shader_source("gaussians.glsl", "marschner.glsl", "tables.glsl",
-                                                                  "single_scattering.glsl", "shade_frag.glsl"))
+        return self._compile(name, info, outputs, "fullscreen_vert.glsl",
+                             ("gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl",
+                              "opacity.glsl", "dual_scattering.glsl", "gbuffer_read.glsl", main),
+                             table_axis_defines())
 
     # ---------------------------------------------------------------- state updates
 
-    def set_lighting(self, prm, lights, lobes=LOBES) -> None:
-        """Hair parameters and SRBF lights: one uniform-buffer update, nothing else."""
-        data = pack_uniforms(prm.validate(), lights, lobes)
+    def set_lighting(self, prm, lights, lobes=LOBES, multiple=True, shadows=True) -> None:
+        """Hair parameters, SRBF lights and the single-scattering lobes / multiple scattering / shadow
+        switches: one uniform-buffer update, nothing else (opacity maps follow at the next render, and only
+        when the lights' axes or bandwidths changed)."""
+        prm.validate()
+        self._lighting = (prm, lights, tuple(lobes), bool(multiple), bool(shadows))
+        self._upload_uniforms(self._ubo_maps)
+
+    def _upload_uniforms(self, maps):
+        self._ubo_maps = maps
+        prm, lights, lobes, multiple, shadows = self._lighting
+        data = pack_uniforms(prm, lights, lobes, multiple, shadows, maps)
         if self._ubo is None:
             self._ubo = self._gpu.types.GPUUniformBuf(data)
         else:
@@ -244,11 +293,32 @@ class HairRenderer:
         tris = _ribbon_indices(np.asarray(geom.offsets, np.int64))
         self._batches[key] = None if len(tris) == 0 else gpu.types.GPUBatch(
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
+        self._bounds[key] = Bounds.of(np.asarray(geom.positions, np.float64), np.asarray(geom.radius, np.float64))
+        self._versions[key] = self._versions.get(key, 0) + 1
         self.counters.batch_builds += 1
 
     def drop_geometry(self, key) -> None:
-        """Forget a groom (object deleted or look disabled)."""
+        """Forget a groom (object deleted or look disabled) and its opacity maps."""
         self._batches.pop(key, None)
+        self._bounds.pop(key, None)
+        self._maps.pop(key, None)
+
+    def opacity_maps(self, key=None):
+        """The groom's opacity maps for the current lights, rebuilt when stale; None without a groom."""
+        batch = self._batches.get(key)
+        if batch is None or self._lighting is None:
+            return None
+        lights = self._lighting[1]
+        state = (self._versions[key], np.asarray(lights.axes, np.float32).tobytes(),
+                 np.asarray(lights.lam, np.float32).tobytes(), self.shadow_settings)
+        maps = self._maps.get(key)
+        if maps is None:
+            maps = self._maps[key] = OpacityMaps(self._opacity_passes)
+        if maps.key != state:
+            maps.build(batch, self._bounds[key], lights, self.shadow_settings, self._fullscreen)
+            maps.key = state
+            self.counters.shadow_builds += 1
+        return maps
 
     def set_occluders(self, triangles) -> None:
         """Opaque meshes that hide hair (world-space triangles (T, 3, 3)); they render as holdouts."""
@@ -272,32 +342,57 @@ class HairRenderer:
             self._targets[k] = (fb, colours, depth_tex)
         return self._targets[k]
 
-    def _shade(self, gbuffer, width, height):
-        """Full-screen closed-form pass over G-buffer textures -> (framebuffer, R/TT/TRT textures)."""
+    def _bind_shading(self, shader, gbuffer, maps, flags):
+        """Uniform buffers, tables, G-buffer, opacity maps (or stand-ins) and pass flags of a shading pass."""
+        shader.bind()
+        shader.uniform_block("hair", self._ubo)
+        for name, tex in self._textures.items():
+            shader.uniform_sampler("tex_" + name, tex)
+        for name, tex in zip(GBUFFER, gbuffer):
+            shader.uniform_sampler(name, tex)
+        if maps is not None:
+            maps.bind(shader)
+        else:
+            shader.uniform_block("shadow", self._no_shadow_ubo)
+            for name, tex in self._no_maps.items():
+                shader.uniform_sampler(name, tex)
+        shader.uniform_int("u_flags", flags)
+
+    def _shade(self, gbuffer, width, height, maps=None):
+        """Full-screen closed-form passes over G-buffer textures -> (framebuffer, R/TT/TRT/MS textures).
+        With ``ms_half_rate`` multiple scattering runs first on 2x2 blocks and is upsampled."""
         if self._ubo is None:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
-        fb, colours, _ = self._target("shade", width, height, 3, False)
+        if self._ubo_maps != (maps is not None):
+            self._upload_uniforms(maps is not None)
+        gpu.state.depth_test_set('NONE')
+        gpu.state.blend_set('NONE')
+        ms_half = None
+        if self._lighting[3] and self.ms_half_rate:
+            hw, hh = (width + 1) // 2, (height + 1) // 2
+            fb, (ms_half,), _ = self._target("ms_half", hw, hh, 1, False)
+            with fb.bind():
+                gpu.state.viewport_set(0, 0, hw, hh)
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+                self._bind_shading(self._ms_half_shader, gbuffer, maps, ALL_FLAGS & ~LOBE_MASK)
+                self._fullscreen.draw(self._ms_half_shader)
+        fb, colours, _ = self._target("shade", width, height, len(OUTPUTS), False)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-            gpu.state.depth_test_set('NONE')
-            gpu.state.blend_set('NONE')
             shader = self._shade_shader
-            shader.bind()
-            shader.uniform_block("hair", self._ubo)
-            for name, tex in self._textures.items():
-                shader.uniform_sampler("tex_" + name, tex)
-            for name, tex in zip(GBUFFER, gbuffer):
-                shader.uniform_sampler(name, tex)
-            self._fullscreen.draw(shader)
+            self._bind_shading(shader, gbuffer, maps, ALL_FLAGS & ~MULTIPLE_BIT if ms_half is not None else ALL_FLAGS)
+            shader.uniform_sampler("u_ms_half", ms_half if ms_half is not None else self._no_maps["om_tau"])
+            shader.uniform_int("u_ms_upsample", int(ms_half is not None))
+            self._fullscreen.draw(self._shade_shader)
         self.counters.frames += 1
         return fb, colours
 
     @staticmethod
     def _read(fb, width, height):
         with fb.bind():
-            return {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(LOBES)}
+            return {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(OUTPUTS)}
 
     def _draw_ribbons(self, shader, batch, view_proj, eye, pixel_factor):
         """view_proj as the column-major list uniform_float takes."""
@@ -310,17 +405,17 @@ class HairRenderer:
     def render(self, view_proj, eye, width, height, pixel_factor, key=None):
         """Render the groom ``key``: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
         (direction towards the camera, 0) for orthographic views, pixel_factor = 1 / (P[1][1] H).
-        Returns {'R', 'TT', 'TRT': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
+        Returns {'R', 'TT', 'TRT', 'MS': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
         fb, _ = self.render_textures(view_proj, eye, width, height, pixel_factor, key)
         return self._read(fb, width, height)
 
     def render_textures(self, view_proj, eye, width, height, pixel_factor, key=None, scene_depth=None):
-        """The passes of ``render`` without the read-back: (framebuffer, (R, TT, TRT) textures).
+        """The passes of ``render`` without the read-back: (framebuffer, (R, TT, TRT, MS) textures).
         ``scene_depth`` (an R32F texture of the viewport's depth) hides the hair behind the scene."""
         gpu = self._gpu
         batch = self._batches.get(key)
         view_proj = np.asarray(view_proj, np.float32).T.ravel().tolist()      # column-major for the GPU
-        fb, gbuffer, depth = self._target("gbuffer", width, height, 5, True)
+        fb, gbuffer, depth = self._target("gbuffer", width, height, len(GBUFFER) - 1, True)
         cov_fb, (coverage,), _ = self._target("coverage", width, height, 1, False, depth)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
@@ -355,26 +450,38 @@ class HairRenderer:
                 self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor)
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
-        return self._shade(tuple(gbuffer) + (coverage,), width, height)
+        multiple, shadows = self._lighting[3:] if self._lighting is not None else (False, False)
+        maps = self.opacity_maps(key) if (multiple or shadows) else None
+        return self._shade(tuple(gbuffer) + (coverage,), width, height, maps)
 
-    def composite(self, textures, gains=(1.0, 1.0, 1.0)) -> None:
-        """Blend R, TT, TRT textures (times per-lobe gains) over the bound framebuffer (the viewport)."""
+    def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:
+        """Blend R, TT, TRT, MS textures (times per-output gains) over the bound framebuffer (the viewport)."""
         gpu = self._gpu
         shader = self._composite_shader
         gpu.state.blend_set('ALPHA_PREMULT')
         gpu.state.depth_test_set('NONE')
         shader.bind()
-        for name, tex in zip(("u_r", "u_tt", "u_trt"), textures):
+        for name, tex in zip(("u_r", "u_tt", "u_trt", "u_ms"), textures):
             shader.uniform_sampler(name, tex)
-        shader.uniform_float("u_lobes", [float(g) for g in gains] + [0.0])
+        shader.uniform_float("u_lobes", [float(g) for g in gains])
         self._fullscreen.draw(shader)
         gpu.state.blend_set('NONE')
 
+    def read_gbuffer(self, width, height):
+        """The last frame's G-buffer at (width, height): {name without 'gb_': (H, W, 4)}, rows top-down."""
+        fb, _, _ = self._target("gbuffer", width, height, len(GBUFFER) - 1, True)
+        cov_fb, _, _ = self._target("coverage", width, height, 1, False)
+        with fb.bind():
+            out = {name[3:]: read_rgba(fb, width, height, slot)[::-1] for slot, name in enumerate(GBUFFER[:-1])}
+        with cov_fb.bind():
+            out["coverage"] = read_rgba(cov_fb, width, height, 0)[::-1]
+        return out
+
     def shade_gbuffer(self, tangent, normal, view, sigma=None, lobe=None):
-        """Run the shading pass on a G-buffer given as (H, W, 3|4) arrays (rows top-down): tangent
-        (xyz, w = 1 for hair, default 1), major axis, direction to the viewer, absorption override
-        (rgb, weight), lobe modifiers (shift scale, width scale, IOR or 0); every pixel fully covered.
-        The shader-vs-numpy tests drive it."""
+        """Run the shading pass (no opacity maps: V = 1, n = 0) on a G-buffer given as (H, W, 3|4) arrays
+        (rows top-down): tangent (xyz, w = 1 for hair, default 1), major axis, direction to the viewer,
+        absorption override (rgb, weight), lobe modifiers (shift scale, width scale, IOR or 0); every
+        pixel fully covered.  The shader-vs-numpy tests drive it."""
         h, w = tangent.shape[:2]
 
         def rgba(a, fill):
@@ -385,5 +492,5 @@ class HairRenderer:
         sigma = np.zeros((h, w, 4), np.float32) if sigma is None else sigma
         lobe = np.broadcast_to(np.array([1.0, 1.0, 0.0, 0.0], np.float32), (h, w, 4)) if lobe is None else lobe
         textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0), rgba(lobe, 0.0),
-                    rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
+                    rgba(np.zeros((h, w, 3)), 1.0), rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
         return self._read(self._shade(textures, w, h)[0], w, h)

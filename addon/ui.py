@@ -26,8 +26,12 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         row.menu("HAIRLOOK_MT_presets", text="Presets")
         row.operator("hair_look.export_cycles", text="", icon='EXPORT')
         row.operator("hair_look.import_cycles", text="", icon='IMPORT')
-        col = layout.column(heading="Lobes")
+        col = layout.column(heading="Terms")
+        col.prop(look, "use_single")
+        col.prop(look, "use_multiple")
+        col.prop(look, "use_shadows")
         row = col.row(align=True)
+        row.active = look.use_single
         for lobe in ("R", "TT", "TRT"):
             row.prop(look, "lobe_" + lobe, toggle=True)
         for lobe in ("R", "TT", "TRT"):
@@ -42,6 +46,15 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(look, "glint")
         col.prop(look, "caustic_width")
+        col = layout.column(align=True)
+        col.active = look.use_multiple
+        col.prop(look, "density_front")
+        col.prop(look, "density_back")
+        col.prop(look, "gain_MS")
+        col.prop(look, "ms_half_rate")
+        col = layout.column(align=True)
+        col.active = look.use_multiple or look.use_shadows
+        col.prop(look, "shadow_map_size")
         col = layout.column(align=True)
         col.prop(look, "environment")
         if look.environment == 'FILE':

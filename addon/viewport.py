@@ -100,9 +100,11 @@ def sync_object(obj, scene, depsgraph):
         STATE.geometry[obj.name] = fp
     lights, _ = lights_for(obj, scene)
     look = obj.hair_look
-    lighting = (look.to_params(), id(lights), look.lobes())
+    lighting = (look.to_params(), id(lights), look.lobes(), look.use_multiple, look.use_shadows)
+    renderer.shadow_settings = look.shadow_settings()
+    renderer.ms_half_rate = look.ms_half_rate
     if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
-        renderer.set_lighting(lighting[0], lights, lighting[2] or ("R",))
+        renderer.set_lighting(lighting[0], lights, lighting[2], lighting[3], lighting[4])
         STATE.lighting[obj.name] = lighting
         STATE.ubo_owner = obj.name
     return renderer

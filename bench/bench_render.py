@@ -1,4 +1,5 @@
-"""GPU frame time against SRBF light count and strand count, next to the raster floor (same run).
+"""GPU frame time of single scattering (no shadows, no multiple scattering: bench_ms.py adds them)
+against SRBF light count and strand count, next to the raster floor (same run).
 
 Lights are the SRBF fit of the bundled forest.exr (what an artist renders with); one row per size
 also uses random lights (bandwidths uniform in 0.05 .. 0.8, many of them wide, which are never
@@ -63,12 +64,12 @@ def main(quick=False):
         pos, offsets, radius = groom.head_groom(strands)
         renderer.set_geometry(extract.hair_geometry(pos, offsets, radius))
         for size in sizes:
-            renderer.set_lighting(HairParams(), random_lights(0, rng))
+            renderer.set_lighting(HairParams(), random_lights(0, rng), multiple=False, shadows=False)
             floor = frame_time(renderer, view, size, repeats)
             counts = light_counts if (strands == strand_counts[0] and size == sizes[0]) else (40,)
             runs = [("forest fit", n, fitted_lights(n)) for n in counts] + [("random", 40, random_lights(40, rng))]
             for kind, n, lights in runs:
-                renderer.set_lighting(HairParams(), lights)
+                renderer.set_lighting(HairParams(), lights, multiple=False, shadows=False)
                 t = frame_time(renderer, view, size, repeats)
                 rows.append((strands, size, kind, len(lights.lam), floor, t, t / floor))
                 print(f"{strands} strands {size}px {kind} {len(lights.lam)} lights: {t * 1e3:.0f} ms "

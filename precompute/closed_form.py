@@ -21,6 +21,7 @@ LOG_B_MIN = math.log(1e-4)      # §5.4 step 1: cull a lobe whose longitudinal o
 WIDE_SRBF = 0.5                 # §5.4 step 1: wide path above this bandwidth
 COS_MIN = 1e-3                  # §10.2
 RATIO_MAX = 4.0                 # §10.2: cos^2(theta_i)/cos^2(theta_d) <= 4
+EXP_MAX = 80.0                  # exponent clamp: nodes of culled lobes stay finite
 MAX_SEGMENTS = 8                # §5.4 step 2: n in {2, 4, 8}; all three share the 9 nodes of n = 8
 
 
@@ -50,7 +51,7 @@ def srbf_theta_correction(x, theta_j, lam_j, wide):
     """
     d = x - theta_j
     circ = -np.square(2.0 * np.sin(0.5 * d)) / (lam_j * lam_j)
-    return np.exp(np.where(wide, circ, circ + np.square(d) / (lam_j * lam_j)))
+    return np.exp(np.minimum(np.where(wide, circ, circ + np.square(d) / (lam_j * lam_j)), EXP_MAX))
 
 
 def quadrature_window(mu3, lam3):
@@ -179,19 +180,20 @@ def lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, 
     return inner * ratio[..., None]
 
 
-def quadrature_nodes(xa, xb):
-    """§5.4 step 2: the 9 uniform nodes of n = 8 segments on [x_a, x_b] (n = 4 and 2 take every 2nd, 4th)."""
-    m = np.arange(MAX_SEGMENTS + 1, dtype=xa.dtype) / MAX_SEGMENTS
+def quadrature_nodes(xa, xb, segments=MAX_SEGMENTS):
+    """§5.4 step 2: the uniform nodes of n segments on [x_a, x_b] (9 for n = 8; n = 4 and 2 take every
+    2nd, 4th of them)."""
+    m = np.arange(segments + 1, dtype=xa.dtype) / segments
     return xa[..., None] + (xb - xa)[..., None] * m
 
 
 def segment_quadrature(x, n, f, mu3, lam3):
-    """§5.4 step 4: linear quadrature on n in {2, 4, 8} uniform segments sharing the nodes x."""
+    """§5.4 step 4: linear quadrature on n in {2, 4, 8} uniform segments sharing the nodes x (..., 9);
+    f (..., 9, 3); mu3, lam3 (..., 1) or per channel (..., 3)."""
     out = 0.0
     for segs in (2, 4, 8):
         step = MAX_SEGMENTS // segs
-        q = linear_quadrature(x[..., None, ::step], np.moveaxis(f[..., ::step, :], -1, -2),
-                              mu3[..., None], lam3[..., None])
+        q = linear_quadrature(x[..., None, ::step], np.moveaxis(f[..., ::step, :], -1, -2), mu3, lam3)
         out = out + np.where((n == segs)[..., None], q, 0.0)
     return out
 
@@ -206,9 +208,8 @@ def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, si
     f = lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, sigma_a, eta_s)
     f = f * srbf_theta_correction(x, theta_j[..., None], lam_j, wide[..., None])[..., None]
     live = (log_b >= LOG_B_MIN) & (xb > xa)
-    integral = segment_quadrature(x, n, f, mu3, np.where(live, lam3, 1.0))
-    scale = np.where(live, prm.s_M * np.exp(log_b) / (SQRT_2PI * beta), 0.0)
-    return scale[..., None] * integral
+    integral = segment_quadrature(x, n, f, mu3[..., None], np.where(live, lam3, 1.0)[..., None])
+    return np.where(live[..., None], prm.s_M * np.exp(log_b)[..., None] / (SQRT_2PI * beta) * integral, 0.0)
 
 
 def shade(prm, tables, lights, u, v, wo, lobes=LOBES):

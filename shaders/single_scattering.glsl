@@ -5,6 +5,7 @@
 #define LOG_B_MIN -9.21034037197618
 #define WIDE_SRBF 0.5
 #define RATIO_MAX 4.0
+#define EXP_MAX 80.0
 #define MAX_SEGMENTS 8
 
 struct HairParams {
@@ -18,6 +19,8 @@ struct HairParams {
   float d_eta_star;
   float dh_M;
   float s_M;
+  float d_f;    /* dual scattering density factors (§7) */
+  float d_b;
 };
 
 /* §1.1, §4.3: (theta, phi) of w in the frame (u, v, u x v); atan(0, 0) -> 0 as numpy's arctan2 */
@@ -95,8 +98,8 @@ vec2 tabulated_width(float a, float E)
   return vec2(E / circ_integral_kappa(kappa), kappa);
 }
 
-/* §5.3 TT: one circular Gaussian at pi, analytic peak, energy-exact width, per channel */
-vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
+/* §5.2 TT: one circular Gaussian at pi, analytic peak, energy-exact width: amplitude and sharpness per channel */
+void tt_lobe(HairParams prm, float theta_d, out vec3 a, out vec3 kappa)
 {
   vec2 b = bravais(prm.eta, theta_d);
   vec3 sigma_p = absorption_exponent(prm.sigma_a, prm.eta, theta_d);
@@ -104,23 +107,36 @@ vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kap
   float f0 = fresnel_normal(b.x, b.y);
   float peak = (1.0 - f0) * (1.0 - f0) / (4.0 * (1.0 - 1.0 / b.x));
   vec3 atten = exp(-2.0 * sigma_p);
-  vec3 out_v;
   for (int c = 0; c < 3; c++) {
     vec2 lobe = tabulated_width(peak, energy[c]);
-    out_v[c] = circular_lobe_against_srbf(lobe.x * atten[c], PI, lobe.y, phi_o, phi_j, kappa_p);
+    a[c] = lobe.x * atten[c];
+    kappa[c] = lobe.y;
+  }
+}
+
+/* §5.3 TT: N_TT = a_TT 2pi e^l I0e(kappa3), the lobe at phi_o - pi against the SRBF */
+vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
+{
+  vec3 a, kappa;
+  tt_lobe(prm, theta_d, a, kappa);
+  vec3 out_v;
+  for (int c = 0; c < 3; c++) {
+    out_v[c] = circular_lobe_against_srbf(a[c], PI, kappa[c], phi_o, phi_j, kappa_p);
   }
   return out_v;
 }
 
-/* §5.2-5.3 TRT: the six signed circular Gaussians of the notched lobe against the SRBF, clamped >= 0 */
-vec3 trt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p, float eta_s)
+/* §5.2 TRT: the six signed circular Gaussians of the notched lobe as four amplitudes (main, notch pair,
+ * notch product, glint pair) with centres mu = (0, +-mu_n, mu_4, +-phi_c) and sharpnesses kappa */
+void trt_lobes(HairParams prm, float theta_d, float eta_s, out vec3 a_m, out vec3 a_n, out vec3 a_4,
+               out vec3 a_g, out vec4 mu, out vec4 kappa)
 {
   float eta_p = bravais(eta_s, theta_d).x;
   vec3 sigma_p = absorption_exponent(prm.sigma_a, eta_s, theta_d);
   vec4 H = h_trt(eta_s, abs(theta_d));
   vec3 energy = exp(-4.0 * sigma_p) * series_energy(H.xyz, 2.0, sigma_p, eta_p);
   float kappa_m = 2.0 / (H.w * H.w);
-  vec3 a_m = max(energy, vec3(0.0)) / circ_integral_kappa(kappa_m);
+  a_m = max(energy, vec3(0.0)) / circ_integral_kappa(kappa_m);
   vec4 cst = caustic(eta_p, prm.w_c, prm.dh_M, prm.d_eta_star);
   float phi_c = cst.y;
   float t = cst.w;
@@ -128,18 +144,26 @@ vec3 trt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float ka
   vec3 one = circ_product(0.0, kappa_m, phi_c, kappa_n);
   float m = kappa_m + 2.0 * kappa_n * cos(phi_c);
   float kappa_4 = abs(m);
-  float ell_4 = kappa_4 - kappa_m - 2.0 * kappa_n;
-  float mu_4 = (m >= 0.0) ? 0.0 : PI;
-  vec3 glint = (t * prm.k_G * cst.z / (SQRT_2PI * prm.w_c)) * attenuation_trt(cst.x, eta_s, theta_d, prm.sigma_a);
-  vec3 notch1 = -t * a_m * exp(one.x);
-  vec3 notch2 = t * t * a_m * exp(ell_4);
-  float g1 = circular_lobe_against_srbf(1.0, 0.0, kappa_m, phi_o, phi_j, kappa_p);
-  float g2 = circular_lobe_against_srbf(1.0, one.y, one.z, phi_o, phi_j, kappa_p);
-  float g3 = circular_lobe_against_srbf(1.0, -one.y, one.z, phi_o, phi_j, kappa_p);
-  float g4 = circular_lobe_against_srbf(1.0, mu_4, kappa_4, phi_o, phi_j, kappa_p);
-  float g5 = circular_lobe_against_srbf(1.0, phi_c, kappa_n, phi_o, phi_j, kappa_p);
-  float g6 = circular_lobe_against_srbf(1.0, -phi_c, kappa_n, phi_o, phi_j, kappa_p);
-  return max(a_m * g1 + notch1 * g2 + notch1 * g3 + notch2 * g4 + glint * g5 + glint * g6, vec3(0.0));
+  a_n = -t * a_m * exp(one.x);
+  a_4 = t * t * a_m * exp(kappa_4 - kappa_m - 2.0 * kappa_n);
+  a_g = (t * prm.k_G * cst.z / (SQRT_2PI * prm.w_c)) * attenuation_trt(cst.x, eta_s, theta_d, prm.sigma_a);
+  mu = vec4(0.0, one.y, (m >= 0.0) ? 0.0 : PI, phi_c);
+  kappa = vec4(kappa_m, one.z, kappa_4, kappa_n);
+}
+
+/* §5.3 TRT: max(0, sum_k a_k 2pi e^{l_k} I0e(kappa3_k)) over the six lobes */
+vec3 trt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p, float eta_s)
+{
+  vec3 a_m, a_n, a_4, a_g;
+  vec4 mu, kappa;
+  trt_lobes(prm, theta_d, eta_s, a_m, a_n, a_4, a_g, mu, kappa);
+  float g1 = circular_lobe_against_srbf(1.0, mu.x, kappa.x, phi_o, phi_j, kappa_p);
+  float g2 = circular_lobe_against_srbf(1.0, mu.y, kappa.y, phi_o, phi_j, kappa_p);
+  float g3 = circular_lobe_against_srbf(1.0, -mu.y, kappa.y, phi_o, phi_j, kappa_p);
+  float g4 = circular_lobe_against_srbf(1.0, mu.z, kappa.z, phi_o, phi_j, kappa_p);
+  float g5 = circular_lobe_against_srbf(1.0, mu.w, kappa.w, phi_o, phi_j, kappa_p);
+  float g6 = circular_lobe_against_srbf(1.0, -mu.w, kappa.w, phi_o, phi_j, kappa_p);
+  return max(a_m * g1 + a_n * (g2 + g3) + a_4 * g4 + a_g * (g5 + g6), vec3(0.0));
 }
 
 /* §5.3 R: max(0, I(lam') sum_k r_k C^_k(lam', Delta)) */
@@ -160,7 +184,7 @@ float srbf_theta_correction(float x, float theta_j, float lam_j, bool wide)
   float d = x - theta_j;
   float s = 2.0 * sin(0.5 * d);
   float circ = -s * s / (lam_j * lam_j);
-  return exp(wide ? circ : circ + d * d / (lam_j * lam_j));
+  return exp(min(wide ? circ : circ + d * d / (lam_j * lam_j), EXP_MAX));
 }
 
 /* §5.4 step 3: f_t(x) = N_t(x) cos^2 x / cos^2 theta_d, times the SRBF theta correction */
@@ -210,30 +234,4 @@ vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float
     f0 = f1;
   }
   return prm.s_M * exp(lp.x) / (SQRT_2PI * beta) * integral;
-}
-
-/* §5.1: L_ss per lobe, summed over the SRBF lights of the uniform buffer (V_j = 1) */
-void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, out vec3 r, out vec3 tt, out vec3 trt)
-{
-  vec2 o = hair_frame(wo, u, v);
-  r = vec3(0.0);
-  tt = vec3(0.0);
-  trt = vec3(0.0);
-  for (int j = 0; j < hair.counts.x; j++) {
-    vec3 amp = hair.light_amp[j].rgb;
-    if (!any(greaterThan(amp, vec3(0.0)))) {
-      continue;
-    }
-    vec4 axis_lam = hair.light_axis_lam[j];
-    vec2 l = hair_frame(axis_lam.xyz, u, v);
-    if ((hair.counts.y & 1) != 0) {
-      r += amp * shade_lobe_srbf(0, prm, o.x, o.y, l.x, l.y, axis_lam.w);
-    }
-    if ((hair.counts.y & 2) != 0) {
-      tt += amp * shade_lobe_srbf(1, prm, o.x, o.y, l.x, l.y, axis_lam.w);
-    }
-    if ((hair.counts.y & 4) != 0) {
-      trt += amp * shade_lobe_srbf(2, prm, o.x, o.y, l.x, l.y, axis_lam.w);
-    }
-  }
 }

@@ -70,3 +70,23 @@ float width_table(float rho)
   int j = min(i + 1, int(TABLE_AXES_width_X.z) - 1);
   return texelFetch(tex_width, ivec2(i, 0), 0).r * (1.0 - c.y) + texelFetch(tex_width, ivec2(j, 0), 0).r * c.y;
 }
+
+/* forward fraction Phi_f(|wrap mu|, lam) (§7.1) */
+float phi_f(float mu, float lam)
+{
+  return table_fetch(tex_phi_psi, TABLE_AXES_phi_psi_X, TABLE_AXES_phi_psi_Y, abs(wrap(mu)), table_width(lam)).r;
+}
+
+/* arc fraction Psi(lam, |wrap Delta|) (§7.4) */
+float psi(float lam, float delta)
+{
+  return table_fetch(tex_phi_psi, TABLE_AXES_phi_psi_X, TABLE_AXES_phi_psi_Y, abs(wrap(delta)), table_width(lam)).g;
+}
+
+/* B_k(|wrap phi|), k = 0..3 (row 0) and 4..6 (row 1) (§7.4) */
+void b_k(float phi, out vec4 b0, out vec4 b1)
+{
+  float p = abs(wrap(phi));
+  b0 = table_fetch(tex_b_k, TABLE_AXES_b_k_X, TABLE_AXES_b_k_Y, p, 0.0);
+  b1 = table_fetch(tex_b_k, TABLE_AXES_b_k_X, TABLE_AXES_b_k_Y, p, 1.0);
+}

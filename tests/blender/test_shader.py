@@ -109,7 +109,7 @@ def test_glsl_under_hdris_approaches_ground_truth(renderer, groom_frames, name):
     assert errors[40] <= errors[10] * 1.02
 
 
-def test_compile_failure_carries_blenders_log():
+def test_compile_failure_carries_blenders_log(gpu_context):
     import gpu
     info = gpu.types.GPUShaderCreateInfo()
     info.vertex_in(0, 'VEC2', "a_corner")
@@ -118,4 +118,4 @@ def test_compile_failure_carries_blenders_log():
     info.fragment_source("void main() { o = vec4(undefined_symbol_xyz); }")
     with pytest.raises(ShaderCompileError) as err:
         compile_shader("broken", info)
-    assert "undefined_symbol_xyz" in str(err.value) or "error" in err.value.log.lower()
+    assert "undefined_symbol_xyz" in str(err.value), "the message carries the compiler log"

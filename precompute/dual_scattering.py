@@ -1,0 +1,213 @@
+"""Numpy twin of multiple scattering under SRBF lights: dual scattering (global + local), ALGORITHM.md §7.
+
+``shaders/dual_scattering.glsl`` mirrors these functions one to one.  Per light j the view-independent
+averages (§7.1-7.2) are taken at theta = |theta_j|; the forward spread (§7.3) comes from the hair count
+n_j of the light's opacity map; the global term G_j (§7.4) and the local terms B^d_j, B^s_j (§7.5) are
+longitudinal integrals done with the single-scattering quadrature of closed_form, per RGB channel
+(their widths and centres are per channel) on shared nodes.  Shapes as in closed_form.
+"""
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from . import closed_form as cf
+from .gaussians import circ_integral_kappa, wrap
+from .params import LOBES
+
+# §7.1: P^f_k = int_0^pi phi |cos(phi/2)|^k dphi and P^b_k = int_0^pi (pi - phi) |cos(phi/2)|^k dphi
+P_F = np.array([4.934802, 2.283185, 1.467401, 1.077679, 0.850551, 0.702143, 0.597681])
+P_B = np.array([4.934802, 4.000000, 3.467401, 3.111111, 2.850551, 2.648889, 2.486570])
+ENERGY_MAX = 0.99          # §7.2 guard: a_f + a_b <= 0.99
+WEIGHT_MIN = 1e-6          # §7.2 guard: below this the weighted means fall back to plain means
+A_F_MIN = 1e-8             # §7.3: a_f clamped away from 0
+LOG_T_MIN = -80.0          # T_f below e^-80 is 0 for the image: clamp the exponent (no underflow)
+N_SMALL = 1e-3             # below this expected count, the n -> 0 series of §7.3
+KAPPA_MIN = 1e-30          # a uniform lobe (kappa = 0) has an infinite width
+V_SKIP = 1e-3              # §5.5: no single scattering from a light with V_j below this
+
+
+DualAverages = collections.namedtuple("DualAverages", "a_f a_b beta_f2 A_b Delta_b sigma_b")
+
+
+def lobe_width(kappa):
+    """lam = sqrt(2 / kappa) of a circular lobe; kappa = 0 (uniform) -> an infinite width."""
+    return np.sqrt(2.0 / np.maximum(kappa, KAPPA_MIN))
+
+
+def circular_lobes(lobe, prm, tables, theta_d, sigma_a):
+    """TT (one) or TRT (six, signed) circular Gaussians (a (..., 3), mu, kappa) of §5.2, eta* = eta."""
+    if lobe == "TT":
+        a, kappa = cf.tt_lobe(prm, tables, theta_d, sigma_a)
+        return ((a, math.pi, kappa),)
+    eta = np.full_like(theta_d, prm.eta)
+    return tuple((a, np.asarray(mu)[..., None], np.asarray(kappa)[..., None])
+                 for a, mu, kappa in cf.trt_lobes(prm, tables, theta_d, sigma_a, eta))
+
+
+def lobe_attenuations(lobe, prm, tables, theta, sigma_a):
+    """§7.1: forward and backward attenuations (a_f,t, a_b,t), each (..., 3), at theta_d = theta."""
+    if lobe == "R":
+        r = tables.r_k(prm.eta, np.abs(theta))
+        a_f, a_b = (2.0 / math.pi) * (r @ P_F.astype(r.dtype)), (2.0 / math.pi) * (r @ P_B.astype(r.dtype))
+        return np.repeat(a_f[..., None], 3, -1), np.repeat(a_b[..., None], 3, -1)
+    a_f = a_b = 0.0
+    for a, mu, kappa in circular_lobes(lobe, prm, tables, theta, sigma_a):
+        energy = a * circ_integral_kappa(kappa)
+        forward = tables.phi_f(np.abs(wrap(np.asarray(mu, energy.dtype))), lobe_width(kappa))
+        a_f, a_b = a_f + energy * forward, a_b + energy * (1.0 - forward)
+    return np.maximum(a_f, 0.0), np.maximum(a_b, 0.0)
+
+
+def weighted_mean(weights, values):
+    """sum_t w_t x_t / sum_t w_t, the plain mean of x_t where sum_t w_t < WEIGHT_MIN (§7.2 guard)."""
+    total = sum(weights)
+    mean = sum(w * x for w, x in zip(weights, values)) / np.maximum(total, WEIGHT_MIN)
+    return np.where(total < WEIGHT_MIN, sum(values) / len(values), mean)
+
+
+def dual_averages(att, prm):
+    """§7.2 (Eq. 29): total a_f, a_b (guarded), beta_f^2 and the backscatter A_b, Delta_b, sigma_b."""
+    a_f_t = [att[t][0] for t in LOBES]
+    a_b_t = [att[t][1] for t in LOBES]
+    a_f, a_b = sum(a_f_t), sum(a_b_t)
+    scale = np.where(a_f + a_b > ENERGY_MAX, ENERGY_MAX / np.maximum(a_f + a_b, ENERGY_MAX), 1.0)
+    a_f, a_b = a_f * scale, a_b * scale
+    alphas = [prm.lobe(t)[0] for t in LOBES]
+    beta2s = [prm.lobe(t)[1] ** 2 for t in LOBES]
+    alpha_f, alpha_b = weighted_mean(a_f_t, alphas), weighted_mean(a_b_t, alphas)
+    beta_f2, beta_b2 = weighted_mean(a_f_t, beta2s), weighted_mean(a_b_t, beta2s)
+    one_m = (1.0 - a_f) * (1.0 + a_f)                                   # 1 - a_f^2
+    a_f2, a_b2 = np.square(a_f), np.square(a_b)
+    A_b = a_b * a_f2 / one_m + a_b * a_b2 * a_f2 / one_m ** 3
+    Delta_b = (alpha_b * (1.0 - 2.0 * a_b2 / np.square(one_m))
+               + alpha_f * (2.0 * np.square(one_m) + 4.0 * a_f2 * a_b2) / one_m ** 3)
+    b = np.maximum(a_b, WEIGHT_MIN)                                     # a_b -> 0: the a_b-linear limit
+    beta_f, beta_b = np.sqrt(beta_f2), np.sqrt(beta_b2)
+    sigma_b = ((1.0 + 0.7 * a_f2) * (b * np.sqrt(2.0 * beta_f2 + beta_b2) + b ** 3 * np.sqrt(2.0 * beta_f2 + 3.0 * beta_b2))
+               / (b + b ** 3 * (2.0 * beta_f + 3.0 * beta_b)))
+    return DualAverages(a_f, a_b, beta_f2, A_b, Delta_b, np.minimum(sigma_b, 1.0))
+
+
+def forward_scattering(avg, count, d_f):
+    """§7.3 for a Poisson number N of strands met, mean n (the maps' expected count): T_f = d_f E[a_f^N |
+    N >= 1] = d_f e^-n (e^(n a_f) - 1) / (1 - e^-n) and sigma_f^2 = E[N | N >= 1] beta_f^2, n / (1 - e^-n).
+
+    [PROP] The light that reaches the point scattered has met at least one strand, so n -> 0 gives one
+    strand (d_f a_f, beta_f^2), not none; a_f^n with a fractional n would pass dark hair's forward light
+    almost unattenuated (measured: MS/SS 0.14 instead of 0.02 at sigma_a = 5 on the demo groom).  For
+    n >> 1 this is e^(-n (1 - a_f)), the Poisson average of a_f^N."""
+    n = np.asarray(count, dtype=np.result_type(avg.a_f, np.float32))[..., None]
+    met = -np.expm1(-n)                                                  # P(N >= 1) = 1 - e^-n
+    small = n < N_SMALL
+    hits = np.where(small, 1.0 + 0.5 * n, n / np.where(small, 1.0, met))  # E[N | N >= 1]
+    a_f = np.maximum(avg.a_f, A_F_MIN)
+    x = n * a_f
+    log_expm1 = np.where(x > 20.0, x, np.log(np.maximum(np.expm1(np.minimum(x, 20.0)), 1e-37)))
+    log_t = np.maximum(-n + log_expm1 - np.log(np.where(small, 1.0, met)), LOG_T_MIN)
+    t_small = a_f * (1.0 + 0.5 * n * (a_f - 1.0))                       # series of E[a_f^N | N >= 1] at n -> 0
+    return d_f * np.where(small, t_small, np.exp(log_t)), hits * avg.beta_f2
+
+
+def global_inner(lobe, prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p):
+    """§7.4: N^G_t against the SRBF at the nodes (..., K, 3): R by the B_k table, circular lobes by Psi."""
+    if lobe == "R":
+        r = tables.r_k(prm.eta, np.abs(theta_d))
+        b = tables.b_k(phi_o - phi_j)[..., None, :]
+        return (circ_integral_kappa(kappa_p) * np.sum(r * b, axis=-1))[..., None]
+    i_p = circ_integral_kappa(kappa_p)[..., None]
+    lam_p2 = (2.0 / kappa_p)[..., None]
+    total = 0.0
+    for a, mu, kappa in circular_lobes(lobe, prm, tables, theta_d, sigma_a):
+        lam_c = np.sqrt(np.square(lobe_width(kappa)) + lam_p2)
+        delta = np.abs(wrap(phi_o[..., None, None] - mu - phi_j[..., None, None]))
+        total = total + a / math.pi * circ_integral_kappa(kappa) * i_p * tables.psi(lam_c, delta)
+    return np.maximum(total, 0.0)
+
+
+def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
+    """§7.4-7.5 outer integral of a smooth lobe: int g(theta_i; 2 alpha - theta_o, 2 sqrt2 beta) g^c(theta_i;
+    theta_j, lam_j) f(theta_i) dtheta_i / (sqrt(2 pi) beta) per channel, alpha and beta (..., 3).
+
+    f = inner(x, theta_d, kappa') cos^2 x / cos^2 theta_d; one node set covers the channels' windows
+    (MS_SEGMENTS uniform segments), each channel integrated against its own Gaussian product."""
+    log_b, mu3, lam3, wide = cf.longitudinal_product(alpha, beta, theta_o[..., None], theta_j[..., None], lam_j)
+    lo, hi, n = cf.quadrature_window(mu3, lam3)
+    xa, xb = np.min(lo, axis=-1), np.max(hi, axis=-1)
+    x = cf.quadrature_nodes(xa, xb)
+    theta_d = 0.5 * (theta_o[..., None] - x)
+    kappa_p = cf.srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
+    ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), cf.COS_MIN)), cf.RATIO_MAX)
+    f = inner(x, theta_d, kappa_p) * (ratio * cf.srbf_theta_correction(x, theta_j[..., None], lam_j,
+                                                                       np.asarray(wide)))[..., None]
+    f = np.broadcast_to(f, f.shape[:-1] + (3,))
+    live = (log_b >= cf.LOG_B_MIN) & (xb > xa)[..., None]
+    q = cf.segment_quadrature(x, np.max(n, axis=-1), f, mu3, np.where(live, lam3, 1.0))
+    return np.where(live, np.exp(log_b) / (cf.SQRT_2PI * beta) * np.maximum(q, 0.0), 0.0)   # f >= 0: no round-off sign
+
+
+def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2):
+    """§7.4: G_j = s_M sum_t of the lobes widened to sqrt(beta_t^2 + sigma_f^2), (..., 3)."""
+    total = 0.0
+    for lobe in LOBES:
+        alpha, beta = prm.lobe(lobe)
+
+        def inner(x, theta_d, kappa_p, lobe=lobe):
+            return global_inner(lobe, prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p)
+        total = total + smooth_lobe_srbf(inner, np.full_like(sigma_f2, alpha), np.sqrt(beta * beta + sigma_f2),
+                                         theta_o, theta_j, lam_j)
+    return prm.s_M * total
+
+
+def backscatter_term(avg, theta_o, theta_j, lam_j, spread2):
+    """§7.5: B_j = int 2 A_b g_n(theta_h - Delta_b; sqrt(sigma_b^2 + spread^2)) / (pi cos^2 theta_d) G_j cos^2
+    theta_i dw_i, azimuth-independent: the phi_i integral is I(lam'); spread2 = 0 gives B^d, sigma_f^2 B^s."""
+    def inner(x, theta_d, kappa_p):
+        return circ_integral_kappa(kappa_p)[..., None]
+    width = np.sqrt(np.square(avg.sigma_b) + spread2)
+    return 2.0 * avg.A_b / math.pi * smooth_lobe_srbf(inner, avg.Delta_b, width, theta_o, theta_j, lam_j)
+
+
+def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visibility, count, direct):
+    """§7.6 multiple scattering of one unit SRBF, (..., 3): direct d_b B^d + (T'_f - V) d_f [G + pi d_b B^s],
+    with T'_f - V = (1 - V) T_f; ``direct`` is V, or 1 when shadows are off.  sigma_a (3,) or (..., 3)."""
+    sigma_nodes = sigma_a[..., None, :] if np.ndim(sigma_a) > 1 else sigma_a
+    att = {t: lobe_attenuations(t, prm, tables, theta_j, sigma_a) for t in LOBES}
+    avg = dual_averages(att, prm)
+    t_f, sigma_f2 = forward_scattering(avg, count, prm.d_f)
+    local = backscatter_term(avg, theta_o, theta_j, lam_j, 0.0)
+    scattered = (global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_nodes, sigma_f2)
+                 + math.pi * prm.d_b * backscatter_term(avg, theta_o, theta_j, lam_j, sigma_f2))
+    v = np.asarray(visibility)[..., None]
+    return np.asarray(direct)[..., None] * prm.d_b * local + (1.0 - v) * t_f * prm.d_f * scattered
+
+
+def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multiple=True, shadows=True):
+    """§7.6: {lobe: V_j-shadowed single scattering, 'MS': multiple scattering} (..., 3) summed over the
+    lights; visibility and count (..., N) per point and light come from the opacity maps.  shadows=False
+    sets V_j = 1 in the direct terms (single scattering and B^d) only; a light with V_j < V_SKIP adds no
+    single scattering (§5.5)."""
+    dtype = np.result_type(u, v, wo)
+    theta_o, phi_o = cf.hair_frame(wo, u, v)
+    sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
+    sigma_nodes = sigma_a[..., None, :] if sigma_a.ndim > 1 else sigma_a
+    visibility = np.asarray(visibility, dtype)
+    count = np.asarray(count, dtype)
+    out = {t: np.zeros(theta_o.shape + (3,), dtype) for t in tuple(lobes) + ("MS",)}
+    for j, (axis, lam, amp) in enumerate(zip(np.asarray(lights.axes, dtype), np.asarray(lights.lam, dtype),
+                                             np.asarray(lights.amp, dtype))):
+        if not np.any(amp > 0.0):
+            continue                                        # §5.5: c_j = 0
+        theta_j, phi_j = cf.hair_frame(np.broadcast_to(axis, wo.shape), u, v)
+        vis = visibility[..., j]
+        direct = vis if shadows else np.ones_like(vis)
+        lit = np.where(direct >= V_SKIP, direct, 0.0)[..., None]
+        for t in lobes:
+            s = cf.shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_nodes)
+            out[t] += amp * lit * s
+        if multiple:
+            out["MS"] += amp * dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_a, vis,
+                                          count[..., j], direct)
+    return out
