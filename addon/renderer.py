@@ -134,7 +134,7 @@ def beauty(images, gains=(1.0, 1.0, 1.0, 1.0)):
 class HairRenderer:
     """Offscreen deferred hair renderer (background or viewport GPU context)."""
 
-    def __init__(self, tabs=None, shadow_settings=ShadowSettings(), ms_half_rate=True):
+    def __init__(self, tabs=None, shadow_settings=ShadowSettings(), ms_half_rate=True, cull_fraction=0.0):
         ensure_gpu_context()
         import gpu
         needed = len(tables_mod.LAYOUT) + len(GBUFFER) + len(OPACITY) + 1
@@ -161,6 +161,8 @@ class HairRenderer:
         self._ms_half_shader = self._compile_shading("hair half-rate multiple scattering", "ms_half_frag.glsl",
                                                      ("o_ms_half",))
         self.ms_half_rate = ms_half_rate
+        self.cull_fraction = cull_fraction
+        self.light_report = None
         self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
         self._no_maps = {name: gpu.types.GPUTexture((1, 1), format='R32F' if name == "om_depth" else 'RGBA32F')
                          for name in OPACITY}
@@ -254,9 +256,12 @@ class HairRenderer:
     def set_lighting(self, prm, lights, lobes=LOBES, multiple=True, shadows=True) -> None:
         """Hair parameters, SRBF lights and the single-scattering lobes / multiple scattering / shadow
         switches: one uniform-buffer update, nothing else (opacity maps follow at the next render, and only
-        when the lights' axes or bandwidths changed)."""
+        when the lights' axes or bandwidths changed).  The weakest lights holding ``cull_fraction`` of the
+        power are dropped first; ``light_report`` = (kept, given, dropped power fraction)."""
         prm.validate()
-        self._lighting = (prm, lights, tuple(lobes), bool(multiple), bool(shadows))
+        kept, dropped = lights.culled(self.cull_fraction)
+        self.light_report = (len(kept.lam), len(lights.lam), dropped)
+        self._lighting = (prm, kept, tuple(lobes), bool(multiple), bool(shadows))
         self._upload_uniforms(self._ubo_maps)
 
     def _upload_uniforms(self, maps):

@@ -60,6 +60,7 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         if look.environment == 'FILE':
             col.prop(look, "environment_file")
         col.prop(look, "n_lights")
+        col.prop(look, "light_cull")
         layout.operator("hair_look.refit")
         fitted = viewport.STATE.lights.get(context.object.name)
         if fitted is not None:
@@ -67,6 +68,9 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
             box = layout.box()
             box.label(text=f"{report.n_lights} lights, fit error {report.rel_l2:.3f}")
             box.label(text=f"fit {'cache hit' if report.cache_hit else 'computed'} in {report.seconds:.2f} s")
+            culled = viewport.STATE.light_reports.get(context.object.name)
+            if culled is not None:
+                box.label(text=f"{culled[0]} of {culled[1]} lights drawn ({culled[2] * 100:.1f} % of the power culled)")
         if viewport.STATE.frame_seconds is not None:
             layout.label(text=f"last frame {viewport.STATE.frame_seconds * 1e3:.0f} ms")
 

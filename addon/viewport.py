@@ -28,7 +28,8 @@ class LookdevState:
         self.renderer = None
         self.geometry = {}          # object name -> fingerprint
         self.lights = {}            # object name -> (environment key, SRBFLights, FitReport)
-        self.lighting = {}          # object name -> (params, lights key, lobes) last uploaded
+        self.lighting = {}          # object name -> (params, lights key, lobes, switches, culling) uploaded
+        self.light_reports = {}     # object name -> (lights kept, fitted, dropped power fraction)
         self.ubo_owner = None       # whose lighting the uniform buffer holds
         self.frame_seconds = None   # time of the last overlay draw
 
@@ -41,6 +42,7 @@ class LookdevState:
         self.geometry.pop(name, None)
         self.lights.pop(name, None)
         self.lighting.pop(name, None)
+        self.light_reports.pop(name, None)
         if self.renderer is not None:
             self.renderer.drop_geometry(name)
 
@@ -100,13 +102,15 @@ def sync_object(obj, scene, depsgraph):
         STATE.geometry[obj.name] = fp
     lights, _ = lights_for(obj, scene)
     look = obj.hair_look
-    lighting = (look.to_params(), id(lights), look.lobes(), look.use_multiple, look.use_shadows)
+    lighting = (look.to_params(), id(lights), look.lobes(), look.use_multiple, look.use_shadows, look.light_cull)
     renderer.shadow_settings = look.shadow_settings()
     renderer.ms_half_rate = look.ms_half_rate
+    renderer.cull_fraction = look.light_cull
     if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
         renderer.set_lighting(lighting[0], lights, lighting[2], lighting[3], lighting[4])
         STATE.lighting[obj.name] = lighting
         STATE.ubo_owner = obj.name
+        STATE.light_reports[obj.name] = renderer.light_report
     return renderer
 
 

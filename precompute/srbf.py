@@ -88,6 +88,24 @@ class SRBFLights:
         """Σ_j c_j ∫G_j per RGB channel, (3,)."""
         return (self.amp * srbf_integral(self.lam)[:, None]).sum(axis=0)
 
+    def culled(self, fraction) -> tuple["SRBFLights", float]:
+        """The lights without the weakest, dropped while their summed power (luminance of c_j ∫G_j) stays
+        within ``fraction`` of the total; returns (kept lights in their order, dropped power fraction).
+        Any hair's radiance is linear in the lights, so the error this adds is about the dropped fraction
+        of the hair's brightness (measured in the tests)."""
+        if not (0.0 <= fraction < 1.0):
+            raise ValueError(f"cull fraction {fraction!r} must be in [0, 1): the share of the power to drop")
+        power = (self.amp @ np.asarray(REC709_LUMA, dtype=self.amp.dtype)) * srbf_integral(self.lam)
+        total = float(power.sum())
+        if len(self) == 0 or total <= 0.0:
+            return self, 0.0
+        order = np.argsort(power, kind="stable")
+        dropped = np.cumsum(power[order]) <= fraction * total
+        keep = np.ones(len(self), bool)
+        keep[order[dropped]] = False
+        return (SRBFLights(self.axes[keep], self.lam[keep], self.amp[keep]),
+                float(power[~keep].sum() / total))
+
     def radiance(self, dirs) -> np.ndarray:
         """Σ_j c_j G(ω; ξ_j, λ_j) for directions (..., 3) -> (..., 3), evaluated in chunks."""
         dirs = np.asarray(dirs)

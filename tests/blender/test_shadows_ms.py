@@ -258,3 +258,27 @@ def test_maps_follow_geometry_and_light_directions_only(small_maps):
     head_scene(r, 300)
     r.render(vp, eye, 32, 32, pf, key="head")
     assert r.counters.shadow_builds == builds + 2
+
+
+def test_light_culling_error_follows_the_dropped_power(tabs, gpu_context):
+    """Culling 1 % / 5 % of the forest fit's power: the image changes by about that share (relative
+    RMSE within 3x the dropped fraction), and the maps shrink with the light count."""
+    import support
+    from hair_lookdev.precompute import srbf
+    from hair_lookdev.precompute.envmap import EnvMap
+    lights = srbf.fit_srbf_cached(EnvMap.from_file(support.hdri_path("forest")), 40)[0]
+    images, kept = {}, {}
+    for fraction in (0.0, 0.01, 0.05):
+        r = HairRenderer(tabs, ShadowSettings(size=32), cull_fraction=fraction)
+        vp, eye, pf = head_scene(r, 2000)
+        r.set_lighting(HairParams(sigma_a=(0.15, 0.25, 0.45)), lights)
+        images[fraction] = r.render(vp, eye, 48, 48, pf, key="head")
+        kept[fraction] = r.light_report
+    mask = images[0.0]["R"][..., 3] > 0.5
+    full = sum(images[0.0][t][mask, :3] for t in LOBES + ("MS",))
+    for fraction in (0.01, 0.05):
+        got = sum(images[fraction][t][mask, :3] for t in LOBES + ("MS",))
+        rel = float(np.sqrt(np.mean(np.square(got - full))) / np.mean(full))
+        n, given, dropped = kept[fraction]
+        print(f"cull {fraction}: {n} of {given} lights, {dropped:.4f} of the power dropped, rel. RMSE {rel:.4f}")
+        assert n < given and dropped <= fraction and rel <= 3.0 * dropped + 1e-3

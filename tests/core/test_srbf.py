@@ -278,3 +278,24 @@ def test_cached_fits_hit(hdri_fits):
     cache = os.path.join(ROOT, ".cache", "srbf_test_fits", _source_hash())
     lights, report = srbf.fit_srbf_cached(env, 8, cache=cache)
     assert report.cache_hit and lights.amp.tobytes() == by_n[8][0].amp.tobytes()
+
+
+def test_culling_drops_only_the_weakest_lights():
+    """SRBFLights.culled: the kept lights keep their order, the dropped power is the smallest lights'
+    and within the fraction; 0 keeps all; a bad fraction is a clear error."""
+    rng = np.random.default_rng(5)
+    axes = rng.normal(size=(20, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    lights = SRBFLights(axes, rng.uniform(0.05, 1.0, 20), rng.uniform(0.0, 2.0, (20, 3)) ** 4)
+    power = (lights.amp @ np.array([0.2126, 0.7152, 0.0722])) * srbf.srbf_integral(lights.lam)
+    for fraction in (0.0, 0.01, 0.05, 0.2):
+        kept, dropped = lights.culled(fraction)
+        assert dropped <= fraction + 1e-12
+        mask = np.isin(lights.lam, kept.lam)
+        assert np.array_equal(kept.axes, lights.axes[mask])
+        if (~mask).any():
+            assert power[~mask].max() <= power[mask].min()
+            assert dropped == pytest.approx(power[~mask].sum() / power.sum())
+    assert len(lights.culled(0.0)[0].lam) == 20
+    with pytest.raises(ValueError, match="cull fraction"):
+        lights.culled(1.5)
