@@ -24,8 +24,7 @@ from .paths import user_cache
 
 MAX_LIGHTS = 128
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
-MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT = 8, 16, 32
-LOBE_MASK, ALL_FLAGS = 7, 63
+MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT = 8, 16, 32, 64   # SHADE_FLAGS of a shading variant
 OUTPUTS = LOBES + ("MS",)
 GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_position", "gb_coverage")
 OPACITY = ("om_depth", "om_tau", "om_count")
@@ -74,9 +73,8 @@ class Counters:
     frames: int = 0
 
 
-def pack_uniforms(prm, lights, lobes=LOBES, multiple=True, shadows=True, maps=False) -> np.ndarray:
-    """The std140 HairUBO as float32 (ints stored bit-exact in the counts row): counts = (lights, flags)
-    with flags = lobe bits | MS | shadows applied | opacity maps bound."""
+def pack_uniforms(prm, lights) -> np.ndarray:
+    """The std140 HairUBO as float32 (the light count stored bit-exact in the counts row)."""
     n = len(lights.lam)
     if n > MAX_LIGHTS:
         raise ValueError(f"{n} SRBF lights exceed the shader's {MAX_LIGHTS}: fit fewer lights")
@@ -86,9 +84,7 @@ def pack_uniforms(prm, lights, lobes=LOBES, multiple=True, shadows=True, maps=Fa
     u[8:11] = np.asarray(prm.sigma_a, np.float32).reshape(3)
     u[12:16] = (prm.ecc, prm.k_G, prm.w_c, prm.d_eta_star)
     u[16:20] = (prm.dh_M, prm.d_f, prm.d_b, 0.0)
-    flags = (sum(LOBE_BITS[t] for t in lobes) | (MULTIPLE_BIT if multiple else 0) | (SHADOWS_BIT if shadows else 0)
-             | (MAPS_BIT if maps else 0))
-    u[20:24].view(np.int32)[:] = (n, flags, 0, 0)
+    u[20:24].view(np.int32)[:] = (n, 0, 0, 0)
     base = 24
     axis_lam = u[base:base + 4 * MAX_LIGHTS].reshape(MAX_LIGHTS, 4)
     axis_lam[:n, :3] = lights.axes
@@ -156,10 +152,9 @@ class HairRenderer:
                                                           ("o_color",))
         self._occluders = None
         self._opacity_passes = OpacityPasses(self._compile, MAX_LIGHTS)
-        self._shade_shader = self._compile_shading("hair closed-form shading", "shade_frag.glsl",
-                                                   ("o_r", "o_tt", "o_trt", "o_ms"))
-        self._ms_half_shader = self._compile_shading("hair half-rate multiple scattering", "ms_half_frag.glsl",
-                                                     ("o_ms_half",))
+        self._variants = {}             # the default look's two passes, compiled now so GLSL errors show at once
+        self._variant("ms_half_frag.glsl", MULTIPLE_BIT | SHADOWS_BIT | MAPS_BIT)
+        self._variant("shade_frag.glsl", sum(LOBE_BITS.values()) | SHADOWS_BIT | MAPS_BIT | UPSAMPLE_BIT)
         self.ms_half_rate = ms_half_rate
         self.cull_fraction = cull_fraction
         self.light_report = None
@@ -169,7 +164,6 @@ class HairRenderer:
         self._no_shadow_ubo = gpu.types.GPUUniformBuf(np.zeros(4 * (4 + 3 * MAX_LIGHTS), np.float32))
         self.counters.table_uploads += 1
         self._ubo = None
-        self._ubo_maps = False          # whether the uniform buffer's flags say opacity maps are bound
         self._lighting = None           # (params, lights, lobes, multiple, shadows) of the uniform buffer
         self._batches = {}
         self._bounds = {}
@@ -178,7 +172,7 @@ class HairRenderer:
         self._targets = {}
         import gpu
         from gpu_extras.batch import batch_for_shader
-        self._fullscreen = batch_for_shader(self._shade_shader, 'TRIS',
+        self._fullscreen = batch_for_shader(self._composite_shader, 'TRIS',
                                             {"a_corner": [(-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0)]})
         self._gpu = gpu
 
@@ -233,7 +227,17 @@ class HairRenderer:
             info.depth_write('ANY')
         return self._compile(name, info, outputs, "fullscreen_vert.glsl", (fragment,))
 
-    def _compile_shading(self, name, main, outputs):
+    def _variant(self, main, flags):
+        """The shading pass ``main`` compiled for SHADE_FLAGS = flags (lobe bits, MS, shadows, maps,
+        upsampled MS): code a frame does not need is not in its shader (llvmpipe, like many GPUs, pays for
+        branches not taken).  Compiled once per (main, flags) and cached."""
+        key = (main, flags)
+        if key not in self._variants:
+            outputs = ("o_ms_half",) if main == "ms_half_frag.glsl" else ("o_r", "o_tt", "o_trt", "o_ms")
+            self._variants[key] = self._compile_shading(f"hair shading {main} flags {flags}", main, outputs, flags)
+        return self._variants[key]
+
+    def _compile_shading(self, name, main, outputs, flags):
         """A shading pass: the closed-form library with the fragment main ``main``."""
         import gpu
         info = gpu.types.GPUShaderCreateInfo()
@@ -243,13 +247,11 @@ class HairRenderer:
         for slot, sampler in enumerate(["tex_" + n for n in tables_mod.LAYOUT] + list(GBUFFER) + list(OPACITY)
                                        + ["u_ms_half"]):
             info.sampler(slot, 'FLOAT_2D', sampler)
-        info.push_constant('INT', "u_flags")
-        info.push_constant('INT', "u_ms_upsample")
         info.vertex_in(0, 'VEC2', "a_corner")
         return self._compile(name, info, outputs, "fullscreen_vert.glsl",
                              ("gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl",
                               "opacity.glsl", "dual_scattering.glsl", "gbuffer_read.glsl", main),
-                             table_axis_defines())
+                             table_axis_defines() + f"#define SHADE_FLAGS {int(flags)}\n")
 
     # ---------------------------------------------------------------- state updates
 
@@ -262,12 +264,7 @@ class HairRenderer:
         kept, dropped = lights.culled(self.cull_fraction)
         self.light_report = (len(kept.lam), len(lights.lam), dropped)
         self._lighting = (prm, kept, tuple(lobes), bool(multiple), bool(shadows))
-        self._upload_uniforms(self._ubo_maps)
-
-    def _upload_uniforms(self, maps):
-        self._ubo_maps = maps
-        prm, lights, lobes, multiple, shadows = self._lighting
-        data = pack_uniforms(prm, lights, lobes, multiple, shadows, maps)
+        data = pack_uniforms(prm, kept)
         if self._ubo is None:
             self._ubo = self._gpu.types.GPUUniformBuf(data)
         else:
@@ -347,7 +344,7 @@ class HairRenderer:
             self._targets[k] = (fb, colours, depth_tex)
         return self._targets[k]
 
-    def _bind_shading(self, shader, gbuffer, maps, flags):
+    def _bind_shading(self, shader, gbuffer, maps):
         """Uniform buffers, tables, G-buffer, opacity maps (or stand-ins) and pass flags of a shading pass."""
         shader.bind()
         shader.uniform_block("hair", self._ubo)
@@ -361,7 +358,6 @@ class HairRenderer:
             shader.uniform_block("shadow", self._no_shadow_ubo)
             for name, tex in self._no_maps.items():
                 shader.uniform_sampler(name, tex)
-        shader.uniform_int("u_flags", flags)
 
     def _shade(self, gbuffer, width, height, maps=None):
         """Full-screen closed-form passes over G-buffer textures -> (framebuffer, R/TT/TRT/MS textures).
@@ -369,28 +365,31 @@ class HairRenderer:
         if self._ubo is None:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
-        if self._ubo_maps != (maps is not None):
-            self._upload_uniforms(maps is not None)
         gpu.state.depth_test_set('NONE')
         gpu.state.blend_set('NONE')
+        _, _, lobes, multiple, shadows = self._lighting
+        common = (SHADOWS_BIT if shadows else 0) | (MAPS_BIT if maps is not None else 0)
+        flags = sum(LOBE_BITS[t] for t in lobes) | common | (MULTIPLE_BIT if multiple else 0)
         ms_half = None
-        if self._lighting[3] and self.ms_half_rate:
+        if multiple and self.ms_half_rate:
             hw, hh = (width + 1) // 2, (height + 1) // 2
             fb, (ms_half,), _ = self._target("ms_half", hw, hh, 1, False)
             with fb.bind():
                 gpu.state.viewport_set(0, 0, hw, hh)
                 fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-                self._bind_shading(self._ms_half_shader, gbuffer, maps, ALL_FLAGS & ~LOBE_MASK)
-                self._fullscreen.draw(self._ms_half_shader)
+                shader = self._variant("ms_half_frag.glsl", common | MULTIPLE_BIT)
+                self._bind_shading(shader, gbuffer, maps)
+                self._fullscreen.draw(shader)
+            flags = (flags & ~MULTIPLE_BIT) | UPSAMPLE_BIT
         fb, colours, _ = self._target("shade", width, height, len(OUTPUTS), False)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-            shader = self._shade_shader
-            self._bind_shading(shader, gbuffer, maps, ALL_FLAGS & ~MULTIPLE_BIT if ms_half is not None else ALL_FLAGS)
-            shader.uniform_sampler("u_ms_half", ms_half if ms_half is not None else self._no_maps["om_tau"])
-            shader.uniform_int("u_ms_upsample", int(ms_half is not None))
-            self._fullscreen.draw(self._shade_shader)
+            shader = self._variant("shade_frag.glsl", flags)
+            self._bind_shading(shader, gbuffer, maps)
+            if ms_half is not None:
+                shader.uniform_sampler("u_ms_half", ms_half)
+            self._fullscreen.draw(shader)
         self.counters.frames += 1
         return fb, colours
 

@@ -111,28 +111,38 @@ def forward_scattering(avg, count, d_f):
     return d_f * np.where(small, t_small, np.exp(log_t)), hits * avg.beta_f2
 
 
-def global_inner(lobe, prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p):
-    """§7.4: N^G_t against the SRBF at the nodes (..., K, 3): R by the B_k table, circular lobes by Psi."""
+def global_lobe(lobe, prm, tables, theta_c, sigma_a, phi_o, phi_j):
+    """§7.4 [PROP] lobe t's azimuthal representation for one light, taken at the integration window's
+    centre theta_d (the nodes then change only lambda'; measured: no change of the G error, 8.1 % in
+    both cases, against per-node lobes): R: sum_k r_k B_k(Delta_j), (..., 1); TT, TRT: per circular
+    lobe (a I(kappa) / pi, lam^2, Delta = |wrap(phi_o - mu - phi_j)|)."""
     if lobe == "R":
-        r = tables.r_k(prm.eta, np.abs(theta_d))
-        b = tables.b_k(phi_o - phi_j)[..., None, :]
-        return (circ_integral_kappa(kappa_p) * np.sum(r * b, axis=-1))[..., None]
+        r = tables.r_k(prm.eta, np.abs(theta_c))
+        return np.sum(r * tables.b_k(phi_o - phi_j), axis=-1)[..., None]
+    return tuple((a / math.pi * circ_integral_kappa(kappa), np.square(lobe_width(kappa)),
+                  np.abs(wrap(phi_o[..., None] - mu - phi_j[..., None])))
+                 for a, mu, kappa in circular_lobes(lobe, prm, tables, theta_c, sigma_a))
+
+
+def global_inner(lobe, tables, g, kappa_p):
+    """§7.4: N^G_t against the SRBF at the nodes (..., K, 3): I(lam') times R's B_k sum, or for circular
+    lobes (a/pi) I(lam) I(lam') Psi(sqrt(lam^2 + lam'^2), Delta), summed and clamped >= 0."""
     i_p = circ_integral_kappa(kappa_p)[..., None]
+    if lobe == "R":
+        return i_p * g[..., None, :]
     lam_p2 = (2.0 / kappa_p)[..., None]
-    total = 0.0
-    for a, mu, kappa in circular_lobes(lobe, prm, tables, theta_d, sigma_a):
-        lam_c = np.sqrt(np.square(lobe_width(kappa)) + lam_p2)
-        delta = np.abs(wrap(phi_o[..., None, None] - mu - phi_j[..., None, None]))
-        total = total + a / math.pi * circ_integral_kappa(kappa) * i_p * tables.psi(lam_c, delta)
-    return np.maximum(total, 0.0)
+    total = sum(w[..., None, :] * tables.psi(np.sqrt(lam2[..., None, :] + lam_p2), delta[..., None, :])
+                for w, lam2, delta in g)
+    return np.maximum(total * i_p, 0.0)
 
 
 def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
     """§7.4-7.5 outer integral of a smooth lobe: int g(theta_i; 2 alpha - theta_o, 2 sqrt2 beta) g^c(theta_i;
     theta_j, lam_j) f(theta_i) dtheta_i / (sqrt(2 pi) beta) per channel, alpha and beta (..., 3).
 
-    f = inner(x, theta_d, kappa') cos^2 x / cos^2 theta_d; one node set covers the channels' windows
-    (MS_SEGMENTS uniform segments), each channel integrated against its own Gaussian product."""
+    f = inner(theta_c)(kappa') cos^2 x / cos^2 theta_d, inner(theta_c) set up once at the window's centre
+    theta_c = (theta_o - mean mu3) / 2; one node set covers the channels' windows (the §5.4 segment rule
+    at the widest channel), each channel integrated against its own Gaussian product."""
     log_b, mu3, lam3, wide = cf.longitudinal_product(alpha, beta, theta_o[..., None], theta_j[..., None], lam_j)
     lo, hi, n = cf.quadrature_window(mu3, lam3)
     xa, xb = np.min(lo, axis=-1), np.max(hi, axis=-1)
@@ -140,8 +150,8 @@ def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
     theta_d = 0.5 * (theta_o[..., None] - x)
     kappa_p = cf.srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
     ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), cf.COS_MIN)), cf.RATIO_MAX)
-    f = inner(x, theta_d, kappa_p) * (ratio * cf.srbf_theta_correction(x, theta_j[..., None], lam_j,
-                                                                       np.asarray(wide)))[..., None]
+    at_nodes = inner(0.5 * (theta_o - np.sum(mu3, axis=-1) / 3.0))
+    f = at_nodes(kappa_p) * (ratio * cf.srbf_theta_correction(x, theta_j[..., None], lam_j, np.asarray(wide)))[..., None]
     f = np.broadcast_to(f, f.shape[:-1] + (3,))
     live = (log_b >= cf.LOG_B_MIN) & (xb > xa)[..., None]
     q = cf.segment_quadrature(x, np.max(n, axis=-1), f, mu3, np.where(live, lam3, 1.0))
@@ -154,8 +164,9 @@ def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sig
     for lobe in LOBES:
         alpha, beta = prm.lobe(lobe)
 
-        def inner(x, theta_d, kappa_p, lobe=lobe):
-            return global_inner(lobe, prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p)
+        def inner(theta_c, lobe=lobe):
+            g = global_lobe(lobe, prm, tables, theta_c, sigma_a, phi_o, phi_j)
+            return lambda kappa_p: global_inner(lobe, tables, g, kappa_p)
         total = total + smooth_lobe_srbf(inner, np.full_like(sigma_f2, alpha), np.sqrt(beta * beta + sigma_f2),
                                          theta_o, theta_j, lam_j)
     return prm.s_M * total
@@ -164,8 +175,8 @@ def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sig
 def backscatter_term(avg, theta_o, theta_j, lam_j, spread2):
     """§7.5: B_j = int 2 A_b g_n(theta_h - Delta_b; sqrt(sigma_b^2 + spread^2)) / (pi cos^2 theta_d) G_j cos^2
     theta_i dw_i, azimuth-independent: the phi_i integral is I(lam'); spread2 = 0 gives B^d, sigma_f^2 B^s."""
-    def inner(x, theta_d, kappa_p):
-        return circ_integral_kappa(kappa_p)[..., None]
+    def inner(theta_c):
+        return lambda kappa_p: circ_integral_kappa(kappa_p)[..., None]
     width = np.sqrt(np.square(avg.sigma_b) + spread2)
     return 2.0 * avg.A_b / math.pi * smooth_lobe_srbf(inner, avg.Delta_b, width, theta_o, theta_j, lam_j)
 
@@ -173,12 +184,11 @@ def backscatter_term(avg, theta_o, theta_j, lam_j, spread2):
 def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visibility, count, direct):
     """§7.6 multiple scattering of one unit SRBF, (..., 3): direct d_b B^d + (T'_f - V) d_f [G + pi d_b B^s],
     with T'_f - V = (1 - V) T_f; ``direct`` is V, or 1 when shadows are off.  sigma_a (3,) or (..., 3)."""
-    sigma_nodes = sigma_a[..., None, :] if np.ndim(sigma_a) > 1 else sigma_a
     att = {t: lobe_attenuations(t, prm, tables, theta_j, sigma_a) for t in LOBES}
     avg = dual_averages(att, prm)
     t_f, sigma_f2 = forward_scattering(avg, count, prm.d_f)
     local = backscatter_term(avg, theta_o, theta_j, lam_j, 0.0)
-    scattered = (global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_nodes, sigma_f2)
+    scattered = (global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2)
                  + math.pi * prm.d_b * backscatter_term(avg, theta_o, theta_j, lam_j, sigma_f2))
     v = np.asarray(visibility)[..., None]
     return np.asarray(direct)[..., None] * prm.d_b * local + (1.0 - v) * t_f * prm.d_f * scattered

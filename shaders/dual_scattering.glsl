@@ -143,63 +143,101 @@ void forward_scattering(DualAverages avg, float n, float d_f, out vec3 t_f, out 
   sigma_f2 = n / met * avg.beta_f2;
 }
 
-/* Psi-weighted N^G of one circular lobe (a, mu, kappa): (a/pi) I(kappa) I(kappa') Psi(lam_c, Delta) */
-vec3 circular_global(vec3 a, float mu, float kappa, float phi_o, float phi_j, float i_p, float lam_p2)
+/* §7.4 [PROP] lobe t's azimuthal representation for one light at the window's centre theta_d: R in w0
+ * (sum_k r_k B_k(Delta_j)); TT as three one-channel lobes, TRT as six lobes, each with weight
+ * a I(kappa) / pi, squared width lam^2 and Delta = |wrap(phi_o - mu - phi_j)| */
+struct GlobalLobe {
+  vec3 w0;
+  vec3 w1;
+  vec3 w2;
+  vec3 w3;
+  vec3 w4;
+  vec3 w5;
+  vec3 lam2_a;   /* lobes 0-2 */
+  vec3 lam2_b;   /* lobes 3-5 */
+  vec3 delta_a;
+  vec3 delta_b;
+};
+
+GlobalLobe global_lobe(int lobe, HairParams prm, float theta_c, float phi_o, float phi_j)
 {
-  float lam = lobe_width(kappa);
-  float lam_c = sqrt(lam * lam + lam_p2);
-  return a / PI * circ_integral_kappa(kappa) * i_p * psi(lam_c, abs(wrap(phi_o - mu - phi_j)));
+  GlobalLobe g;
+  g.w0 = g.w1 = g.w2 = g.w3 = g.w4 = g.w5 = vec3(0.0);
+  g.lam2_a = g.lam2_b = vec3(1.0);
+  g.delta_a = g.delta_b = vec3(0.0);
+  if (lobe == 3) {              /* the backscatter lobe needs no azimuthal representation */
+    return g;
+  }
+  if (lobe == 0) {
+    vec4 r0, r1, b0, b1;
+    r_k(prm.eta, abs(theta_c), r0, r1);
+    b_k(phi_o - phi_j, b0, b1);
+    g.w0 = vec3(dot(r0, b0) + dot(r1.xyz, b1.xyz));
+    return g;
+  }
+  if (lobe == 1) {
+    vec3 a, kappa;
+    tt_lobe(prm, theta_c, a, kappa);
+    vec3 w = a / PI * vec3(circ_integral_kappa(kappa.x), circ_integral_kappa(kappa.y), circ_integral_kappa(kappa.z));
+    g.w0 = vec3(w.x, 0.0, 0.0);
+    g.w1 = vec3(0.0, w.y, 0.0);
+    g.w2 = vec3(0.0, 0.0, w.z);
+    vec3 lam = vec3(lobe_width(kappa.x), lobe_width(kappa.y), lobe_width(kappa.z));
+    g.lam2_a = lam * lam;
+    g.delta_a = vec3(abs(wrap(phi_o - PI - phi_j)));
+    return g;
+  }
+  vec3 a_m, a_n, a_4, a_g;
+  vec4 mu, kappa;
+  trt_lobes(prm, theta_c, prm.eta, a_m, a_n, a_4, a_g, mu, kappa);
+  g.w0 = a_m / PI * circ_integral_kappa(kappa.x);
+  g.w1 = a_n / PI * circ_integral_kappa(kappa.y);
+  g.w2 = g.w1;
+  g.w3 = a_4 / PI * circ_integral_kappa(kappa.z);
+  g.w4 = a_g / PI * circ_integral_kappa(kappa.w);
+  g.w5 = g.w4;
+  vec4 lam = vec4(lobe_width(kappa.x), lobe_width(kappa.y), lobe_width(kappa.z), lobe_width(kappa.w));
+  g.lam2_a = vec3(lam.x * lam.x, lam.y * lam.y, lam.y * lam.y);
+  g.lam2_b = vec3(lam.z * lam.z, lam.w * lam.w, lam.w * lam.w);
+  g.delta_a = vec3(abs(wrap(phi_o - mu.x - phi_j)), abs(wrap(phi_o - mu.y - phi_j)), abs(wrap(phi_o + mu.y - phi_j)));
+  g.delta_b = vec3(abs(wrap(phi_o - mu.z - phi_j)), abs(wrap(phi_o - mu.w - phi_j)), abs(wrap(phi_o + mu.w - phi_j)));
+  return g;
 }
 
-/* §7.4: N^G_t against the SRBF (R by the B_k table, circular lobes by Psi); lobe 3: I(lam') */
-vec3 global_inner(int lobe, HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
+/* §7.4: N^G_t against the SRBF: I(lam') times R's B_k sum, or the circular lobes'
+ * (a/pi) I(lam) I(lam') Psi(sqrt(lam^2 + lam'^2), Delta) clamped >= 0; lobe 3 (backscatter): I(lam') */
+vec3 global_inner(int lobe, GlobalLobe g, float kappa_p)
 {
   float i_p = circ_integral_kappa(kappa_p);
   if (lobe == 3) {
     return vec3(i_p);
   }
   if (lobe == 0) {
-    vec4 r0, r1, b0, b1;
-    r_k(prm.eta, abs(theta_d), r0, r1);
-    b_k(phi_o - phi_j, b0, b1);
-    return vec3(i_p * (dot(r0, b0) + dot(r1.xyz, b1.xyz)));
+    return g.w0 * i_p;
   }
   float lam_p2 = 2.0 / kappa_p;
-  vec3 total = vec3(0.0);
-  if (lobe == 1) {
-    vec3 a, kappa;
-    tt_lobe(prm, theta_d, a, kappa);
-    for (int c = 0; c < 3; c++) {
-      total[c] = circular_global(vec3(a[c]), PI, kappa[c], phi_o, phi_j, i_p, lam_p2).x;
-    }
-    return max(total, vec3(0.0));
+  vec3 total = g.w0 * psi(sqrt(g.lam2_a.x + lam_p2), g.delta_a.x) + g.w1 * psi(sqrt(g.lam2_a.y + lam_p2), g.delta_a.y) +
+               g.w2 * psi(sqrt(g.lam2_a.z + lam_p2), g.delta_a.z);
+  if (lobe == 2) {
+    total += g.w3 * psi(sqrt(g.lam2_b.x + lam_p2), g.delta_b.x) + g.w4 * psi(sqrt(g.lam2_b.y + lam_p2), g.delta_b.y) +
+             g.w5 * psi(sqrt(g.lam2_b.z + lam_p2), g.delta_b.z);
   }
-  vec3 a_m, a_n, a_4, a_g;
-  vec4 mu, kappa;
-  trt_lobes(prm, theta_d, prm.eta, a_m, a_n, a_4, a_g, mu, kappa);
-  total = circular_global(a_m, mu.x, kappa.x, phi_o, phi_j, i_p, lam_p2) +
-          circular_global(a_n, mu.y, kappa.y, phi_o, phi_j, i_p, lam_p2) +
-          circular_global(a_n, -mu.y, kappa.y, phi_o, phi_j, i_p, lam_p2) +
-          circular_global(a_4, mu.z, kappa.z, phi_o, phi_j, i_p, lam_p2) +
-          circular_global(a_g, mu.w, kappa.w, phi_o, phi_j, i_p, lam_p2) +
-          circular_global(a_g, -mu.w, kappa.w, phi_o, phi_j, i_p, lam_p2);
-  return max(total, vec3(0.0));
+  return max(total * i_p, vec3(0.0));
 }
 
-/* f(x) = inner(x) cos^2 x / cos^2 theta_d times the SRBF theta correction */
-vec3 smooth_integrand(int lobe, HairParams prm, float x, float theta_o, float theta_j, float phi_o, float phi_j,
-                      float lam_j, bool wide)
+/* f(x) = inner(kappa'(x)) cos^2 x / cos^2 theta_d times the SRBF theta correction */
+vec3 smooth_integrand(int lobe, GlobalLobe g, float x, float theta_o, float theta_j, float lam_j, bool wide)
 {
   float theta_d = 0.5 * (theta_o - x);
   float kappa_p = srbf_azimuthal_kappa(lam_j, cos(x), cos(theta_j));
   float cd = max(cos(theta_d), COS_MIN);
   float ratio = min(cos(x) * cos(x) / (cd * cd), RATIO_MAX);
-  return global_inner(lobe, prm, theta_d, phi_o, phi_j, kappa_p) * ratio *
-         srbf_theta_correction(x, theta_j, lam_j, wide);
+  return global_inner(lobe, g, kappa_p) * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
 }
 
 /* §7.4-7.5 outer integral of a smooth lobe, per channel (alpha, beta per channel) on shared nodes:
- * int g(x; 2 alpha - theta_o, 2 sqrt2 beta) g^c(x; theta_j, lam_j) f(x) dx / (sqrt(2 pi) beta) */
+ * int g(x; 2 alpha - theta_o, 2 sqrt2 beta) g^c(x; theta_j, lam_j) f(x) dx / (sqrt(2 pi) beta), the lobe
+ * set up once at the window's centre theta_d */
 vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float theta_o, float phi_o, float theta_j,
                       float phi_j, float lam_j)
 {
@@ -223,13 +261,14 @@ vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float the
   if (!any(live)) {
     return vec3(0.0);
   }
+  GlobalLobe g = global_lobe(lobe, prm, 0.5 * (theta_o - (mu3.x + mu3.y + mu3.z) / 3.0), phi_o, phi_j);
   int stride = MAX_SEGMENTS / int(n);
   float x0 = xa;
-  vec3 f0 = smooth_integrand(lobe, prm, x0, theta_o, theta_j, phi_o, phi_j, lam_j, wide);
+  vec3 f0 = smooth_integrand(lobe, g, x0, theta_o, theta_j, lam_j, wide);
   vec3 q = vec3(0.0);
   for (int k = 1; k <= int(n); k++) {
     float x1 = xa + (xb - xa) * (float(k * stride) / 8.0);
-    vec3 f1 = smooth_integrand(lobe, prm, x1, theta_o, theta_j, phi_o, phi_j, lam_j, wide);
+    vec3 f1 = smooth_integrand(lobe, g, x1, theta_o, theta_j, lam_j, wide);
     for (int c = 0; c < 3; c++) {
       q[c] += linear_segment(x0, x1, vec3(f0[c]), vec3(f1[c]), mu3[c], live[c] ? lam3[c] : 1.0).x;
     }
@@ -273,7 +312,8 @@ vec3 dual_light(HairParams prm, float theta_o, float phi_o, float theta_j, float
 
 /* §7.6, §5.5: per lobe the V_j-shadowed single scattering and the multiple scattering, summed over the
  * SRBF lights of the uniform buffer; V_j = exp(-tau_j) and n_j from the opacity maps at p when bound
- * (else 1 and 0).  Flags: lobe bits 1, 2, 4; 8 multiple scattering; 16 V_j on the direct terms; 32 maps. */
+ * (else 1 and 0).  Flags (a compile-time constant at the call, so unused terms compile away): lobe
+ * bits 1, 2, 4; 8 multiple scattering; 16 V_j on the direct terms; 32 maps bound. */
 void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, int flags, out vec3 r, out vec3 tt, out vec3 trt,
            out vec3 ms)
 {

@@ -1,7 +1,8 @@
 /* Deferred shading pass: one closed-form evaluation per hair pixel (the nearest strand); outputs R, TT,
  * TRT and multiple scattering premultiplied by 1 - exp(-tau), tau the summed optical depth of all
- * strands there.  u_flags masks the uniform buffer's flags; with u_ms_upsample = 1 the multiple scattering
- * comes from the half-rate pass (ms_half_frag.glsl) through a hair-aware bilinear upsampling. */
+ * strands there.  SHADE_FLAGS (a compile-time constant, one shader variant per value) selects the
+ * terms; with bit 64 the multiple scattering comes from the half-rate pass (ms_half_frag.glsl) through
+ * a hair-aware bilinear upsampling. */
 
 /* the half-rate MS at full-rate pixel p: bilinear over the four nearest blocks that hold hair (alpha 1) */
 vec3 upsampled_ms(ivec2 p)
@@ -35,8 +36,8 @@ void main()
     return;
   }
   vec3 r, tt, trt, ms;
-  shade(prm, u, v, wo, pos, hair.counts.y & u_flags, r, tt, trt, ms);
-  if (u_ms_upsample != 0) {
+  shade(prm, u, v, wo, pos, SHADE_FLAGS, r, tt, trt, ms);
+  if ((SHADE_FLAGS & 64) != 0) {
     ms = upsampled_ms(p);
   }
   float hair_alpha = 1.0 - exp(-cover.x);
