@@ -86,7 +86,7 @@ class HairLookSettings(bpy.types.PropertyGroup):
                                      description="Scale of the multiple scattering in the beauty")
     ms_half_rate: bpy.props.BoolProperty(
         name="Half-Rate MS", default=True, update=_redraw,
-        description="Evaluate multiple scattering once per 2x2 pixels and upsample: about 3x cheaper, "
+        description="Evaluate multiple scattering once per 2x2 pixels and upsample: about 2.5x cheaper, "
                     "about 10 % RMSE on the MS layer at 512 px (bench/results/ms.md)")
     light_cull: bpy.props.FloatProperty(
         name="Light Culling", default=0.01, min=0.0, max=0.5, soft_max=0.1, subtype='FACTOR', update=_redraw,
