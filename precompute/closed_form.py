@@ -209,6 +209,7 @@ def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, si
     f = f * srbf_theta_correction(x, theta_j[..., None], lam_j, wide[..., None])[..., None]
     live = (log_b >= LOG_B_MIN) & (xb > xa)
     integral = segment_quadrature(x, n, f, mu3[..., None], np.where(live, lam3, 1.0)[..., None])
+    integral = np.maximum(integral, 0.0)                # f >= 0: no round-off sign from the linear segments
     return np.where(live[..., None], prm.s_M * np.exp(log_b)[..., None] / (SQRT_2PI * beta) * integral, 0.0)
 
 

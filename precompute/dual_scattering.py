@@ -27,6 +27,7 @@ LOG_T_MIN = -80.0          # T_f below e^-80 is 0 for the image: clamp the expon
 N_SMALL = 1e-3             # below this expected count, the n -> 0 series of §7.3
 KAPPA_MIN = 1e-30          # a uniform lobe (kappa = 0) has an infinite width
 V_SKIP = 1e-3              # §5.5: no single scattering from a light with V_j below this
+SHARED_WINDOW = 2.0        # channels share quadrature nodes while their union is at most this x the widest
 
 
 DualAverages = collections.namedtuple("DualAverages", "a_f a_b beta_f2 A_b Delta_b sigma_b")
@@ -136,26 +137,40 @@ def global_inner(lobe, tables, g, kappa_p):
     return np.maximum(total * i_p, 0.0)
 
 
+def window_integral(inner, theta_c, xa, xb, n, log_b, mu3, lam3, wide, beta, theta_o, theta_j, lam_j):
+    """The quadrature of ``smooth_lobe_srbf`` on the window [xa, xb] with n segments, every channel
+    against its own Gaussian product; inner set up at theta_c."""
+    x = cf.quadrature_nodes(xa, xb)
+    theta_d = 0.5 * (theta_o[..., None] - x)
+    kappa_p = cf.srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
+    ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), cf.COS_MIN)), cf.RATIO_MAX)
+    f = inner(theta_c)(kappa_p) * (ratio * cf.srbf_theta_correction(x, theta_j[..., None], lam_j, np.asarray(wide)))[..., None]
+    f = np.broadcast_to(f, f.shape[:-1] + (3,))
+    live = (log_b >= cf.LOG_B_MIN) & (xb > xa)[..., None]
+    q = cf.segment_quadrature(x, n, f, mu3, np.where(live, lam3, 1.0))
+    return np.where(live, np.exp(log_b) / (cf.SQRT_2PI * beta) * np.maximum(q, 0.0), 0.0)   # f >= 0: no round-off sign
+
+
 def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
     """§7.4-7.5 outer integral of a smooth lobe: int g(theta_i; 2 alpha - theta_o, 2 sqrt2 beta) g^c(theta_i;
     theta_j, lam_j) f(theta_i) dtheta_i / (sqrt(2 pi) beta) per channel, alpha and beta (..., 3).
 
     f = inner(theta_c)(kappa') cos^2 x / cos^2 theta_d, inner(theta_c) set up once at the window's centre
-    theta_c = (theta_o - mean mu3) / 2; one node set covers the channels' windows (the §5.4 segment rule
-    at the widest channel), each channel integrated against its own Gaussian product."""
+    theta_c = (theta_o - mean mu3) / 2.  One node set covers the channels' windows (the §5.4 segment rule
+    at the widest channel), each channel integrated against its own Gaussian product; where the windows
+    are too far apart to share nodes (their union wider than twice the widest; the stress sweep found
+    shared nodes giving 1e13 there), each channel is integrated on its own window and centre."""
     log_b, mu3, lam3, wide = cf.longitudinal_product(alpha, beta, theta_o[..., None], theta_j[..., None], lam_j)
     lo, hi, n = cf.quadrature_window(mu3, lam3)
     xa, xb = np.min(lo, axis=-1), np.max(hi, axis=-1)
-    x = cf.quadrature_nodes(xa, xb)
-    theta_d = 0.5 * (theta_o[..., None] - x)
-    kappa_p = cf.srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
-    ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), cf.COS_MIN)), cf.RATIO_MAX)
-    at_nodes = inner(0.5 * (theta_o - np.sum(mu3, axis=-1) / 3.0))
-    f = at_nodes(kappa_p) * (ratio * cf.srbf_theta_correction(x, theta_j[..., None], lam_j, np.asarray(wide)))[..., None]
-    f = np.broadcast_to(f, f.shape[:-1] + (3,))
-    live = (log_b >= cf.LOG_B_MIN) & (xb > xa)[..., None]
-    q = cf.segment_quadrature(x, np.max(n, axis=-1), f, mu3, np.where(live, lam3, 1.0))
-    return np.where(live, np.exp(log_b) / (cf.SQRT_2PI * beta) * np.maximum(q, 0.0), 0.0)   # f >= 0: no round-off sign
+    args = (log_b, mu3, lam3, wide, beta, theta_o, theta_j, lam_j)
+    joint = window_integral(inner, 0.5 * (theta_o - np.sum(mu3, axis=-1) / 3.0), xa, xb, np.max(n, axis=-1), *args)
+    shared = (xb - xa) <= SHARED_WINDOW * np.max(hi - lo, axis=-1)
+    if np.all(shared):
+        return joint
+    own = np.stack([window_integral(inner, 0.5 * (theta_o - mu3[..., c]), lo[..., c], hi[..., c], n[..., c],
+                                    *args)[..., c] for c in range(3)], axis=-1)
+    return np.where(shared[..., None], joint, own)
 
 
 def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2):

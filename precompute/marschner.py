@@ -24,6 +24,7 @@ COS_MIN = 1e-3          # cos(theta_d), cos(theta_t) clamp (section 10.2)
 DPHI_MIN = 1e-10        # |d phi / d gamma| clamp at a caustic (section 10.7)
 TINY = 1e-30            # denominator guard, a normal float32 number
 MODES = {"R": 0, "TT": 1, "TRT": 2}
+ETA_STAR_MIN = 1.01     # the smallest index the model accepts (HairParams.LIMITS)
 GLINT_SPAN = 8.0        # glint quadrature covers +-8 w_c around each glint centre
 
 
@@ -100,11 +101,13 @@ def fresnel_int(eta_p, eta_pp, gamma_t):
 
 
 def eta_star(eta, a, phi_h):
-    """Eccentric effective index eta*(phi_h) of section 2.8, written as eta + exact offsets (a = 1 -> eta)."""
+    """Eccentric effective index eta*(phi_h) of section 2.8, written as eta + exact offsets (a = 1 -> eta),
+    kept >= ETA_STAR_MIN: Marschner's eta*_1 = 2 (eta - 1) a^2 - eta + 2 falls below 1 for strong
+    eccentricity and a high index (a = 0.5, eta > 5/3), where the model has no refraction."""
     eta, a, phi_h = _arrays(eta, a, phi_h)
     d1 = 2.0 * (eta - 1.0) * (a * a - 1.0)          # eta*_1 - eta
     d2 = 2.0 * (eta - 1.0) * (1.0 / (a * a) - 1.0)  # eta*_2 - eta
-    return eta + 0.5 * ((d1 + d2) + np.cos(2.0 * phi_h) * (d1 - d2))
+    return np.maximum(eta + 0.5 * ((d1 + d2) + np.cos(2.0 * phi_h) * (d1 - d2)), ETA_STAR_MIN)
 
 
 # ---------------------------------------------------------------- geometry and attenuation (2.5)

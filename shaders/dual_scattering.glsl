@@ -12,6 +12,7 @@
 #define N_SMALL 1.0e-3
 #define KAPPA_MIN 1.0e-30
 #define V_SKIP 1.0e-3
+#define SHARED_WINDOW 2.0
 
 struct DualAverages {
   vec3 a_f;
@@ -235,33 +236,18 @@ vec3 smooth_integrand(int lobe, GlobalLobe g, float x, float theta_o, float thet
   return global_inner(lobe, g, kappa_p) * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
 }
 
-/* §7.4-7.5 outer integral of a smooth lobe, per channel (alpha, beta per channel) on shared nodes:
- * int g(x; 2 alpha - theta_o, 2 sqrt2 beta) g^c(x; theta_j, lam_j) f(x) dx / (sqrt(2 pi) beta), the lobe
- * set up once at the window's centre theta_d */
-vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float theta_o, float phi_o, float theta_j,
-                      float phi_j, float lam_j)
+/* the quadrature of smooth_lobe_srbf on [xa, xb] with n segments, every channel against its own Gaussian
+ * product, the lobe set up at theta_c */
+vec3 window_integral(int lobe, HairParams prm, float theta_c, float xa, float xb, float n, vec3 log_b, vec3 mu3,
+                     vec3 lam3, vec3 beta, float theta_o, float phi_o, float theta_j, float phi_j, float lam_j)
 {
-  vec3 log_b, mu3, lam3;
-  float xa = HALF_PI;
-  float xb = -HALF_PI;
-  float n = 2.0;
-  bool wide = lam_j > WIDE_SRBF;
-  for (int c = 0; c < 3; c++) {
-    vec4 lp = longitudinal_product(alpha[c], beta[c], theta_o, theta_j, lam_j);
-    vec3 win = quadrature_window(lp.y, lp.z);
-    log_b[c] = lp.x;
-    mu3[c] = lp.y;
-    lam3[c] = lp.z;
-    xa = min(xa, win.x);
-    xb = max(xb, win.y);
-    n = max(n, win.z);
-  }
   bvec3 live = bvec3(log_b.x >= LOG_B_MIN && xb > xa, log_b.y >= LOG_B_MIN && xb > xa,
                      log_b.z >= LOG_B_MIN && xb > xa);
   if (!any(live)) {
     return vec3(0.0);
   }
-  GlobalLobe g = global_lobe(lobe, prm, 0.5 * (theta_o - (mu3.x + mu3.y + mu3.z) / 3.0), phi_o, phi_j);
+  bool wide = lam_j > WIDE_SRBF;
+  GlobalLobe g = global_lobe(lobe, prm, theta_c, phi_o, phi_j);
   int stride = MAX_SEGMENTS / int(n);
   float x0 = xa;
   vec3 f0 = smooth_integrand(lobe, g, x0, theta_o, theta_j, lam_j, wide);
@@ -277,6 +263,38 @@ vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float the
   }
   vec3 value = exp(log_b) / (SQRT_2PI * beta) * max(q, vec3(0.0));
   return mix(vec3(0.0), value, live);
+}
+
+/* §7.4-7.5 outer integral of a smooth lobe, per channel (alpha, beta per channel):
+ * int g(x; 2 alpha - theta_o, 2 sqrt2 beta) g^c(x; theta_j, lam_j) f(x) dx / (sqrt(2 pi) beta), on nodes
+ * shared by the channels, or on each channel's own window where the windows lie too far apart */
+vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float theta_o, float phi_o, float theta_j,
+                      float phi_j, float lam_j)
+{
+  vec3 log_b, mu3, lam3, lo, hi, n;
+  for (int c = 0; c < 3; c++) {
+    vec4 lp = longitudinal_product(alpha[c], beta[c], theta_o, theta_j, lam_j);
+    vec3 win = quadrature_window(lp.y, lp.z);
+    log_b[c] = lp.x;
+    mu3[c] = lp.y;
+    lam3[c] = lp.z;
+    lo[c] = win.x;
+    hi[c] = win.y;
+    n[c] = win.z;
+  }
+  float xa = min(min(lo.x, lo.y), lo.z);
+  float xb = max(max(hi.x, hi.y), hi.z);
+  vec3 span = hi - lo;
+  if (xb - xa <= SHARED_WINDOW * max(max(span.x, span.y), span.z)) {
+    return window_integral(lobe, prm, 0.5 * (theta_o - (mu3.x + mu3.y + mu3.z) / 3.0), xa, xb,
+                           max(max(n.x, n.y), n.z), log_b, mu3, lam3, beta, theta_o, phi_o, theta_j, phi_j, lam_j);
+  }
+  vec3 own;
+  for (int c = 0; c < 3; c++) {
+    own[c] = window_integral(lobe, prm, 0.5 * (theta_o - mu3[c]), lo[c], hi[c], n[c], log_b, mu3, lam3, beta,
+                             theta_o, phi_o, theta_j, phi_j, lam_j)[c];
+  }
+  return own;
 }
 
 /* §7.4: G_j = s_M sum_t of the lobes widened to sqrt(beta_t^2 + sigma_f^2) */

@@ -30,12 +30,12 @@ float fresnel(float n_s, float n_p, float gamma)
   return 0.5 * (r_s + r_p);
 }
 
-/* §2.8: eccentric effective index eta*(phi_h) = eta + exact offsets */
+/* §2.8: eccentric effective index eta*(phi_h) = eta + exact offsets, kept >= 1.01 */
 float eta_star(float eta, float a, float phi_h)
 {
   float d1 = 2.0 * (eta - 1.0) * (a * a - 1.0);
   float d2 = 2.0 * (eta - 1.0) * (1.0 / (a * a) - 1.0);
-  return eta + 0.5 * ((d1 + d2) + cos(2.0 * phi_h) * (d1 - d2));
+  return max(eta + 0.5 * ((d1 + d2) + cos(2.0 * phi_h) * (d1 - d2)), 1.01);   /* eta*_1 < 1 for a = 0.5, eta > 5/3 */
 }
 
 /* §2.7: TRT caustic (h_c, phi_c, dh, t) for the Bravais index eta' */

@@ -233,5 +233,5 @@ vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float
     x0 = x1;
     f0 = f1;
   }
-  return prm.s_M * exp(lp.x) / (SQRT_2PI * beta) * integral;
+  return prm.s_M * exp(lp.x) / (SQRT_2PI * beta) * max(integral, vec3(0.0));   /* f >= 0: no round-off sign */
 }

@@ -1,0 +1,95 @@
+"""Numerical stress (issue 7): a seeded sweep of parameter and direction combinations over the model's
+full ranges and beyond, through the numpy twins of single and multiple scattering in float32.  Zero NaN
+or Inf, zero negative radiance, and radiance bounded by the light's energy times the model's largest
+scattering value: L <= 2 E_j S_max (single + multiple), E_j = c_j int G dw, S_max = s_M RATIO_MAX N_max /
+(sqrt(2 pi) beta_min) with the azimuthal peak bound N_max = 2 + 1 / (4 (1 - 1/eta)) (TT's peak without
+Fresnel loss) + 2 k_G dh_M / (sqrt(2 pi) w_c) (the glints).  The default run covers 100,000
+combinations; ``-m stress`` runs 1,000,000.  (The far-field model has no offset h: h = +-1 does not
+apply.)"""
+import math
+
+import numpy as np
+import pytest
+
+from hair_lookdev.precompute import closed_form, dual_scattering, srbf, tables
+from hair_lookdev.precompute.params import DEG, LOBES, HairParams
+from hair_lookdev.precompute.srbf import SRBFLights
+
+F32 = np.float32
+POINTS = 1000               # directions, visibilities and counts per parameter set
+
+
+def unit(x):
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def random_params(rng):
+    beta = 10.0 ** rng.uniform(math.log10(0.1), math.log10(60.0), 3) * DEG
+    return HairParams(alpha_R=rng.uniform(-30, 30) * DEG, alpha_TT=rng.uniform(-30, 30) * DEG,
+                      alpha_TRT=rng.uniform(-45, 45) * DEG, beta_R=beta[0], beta_TT=beta[1], beta_TRT=beta[2],
+                      eta=rng.uniform(1.01, 3.0), sigma_a=tuple(rng.choice([0.0, 1e-8, 0.1, 1.0, 5.0, 50.0], 3)),
+                      ecc=rng.uniform(0.5, 1.0), k_G=rng.uniform(0.0, 10.0), w_c=rng.uniform(1.0, 45.0) * DEG,
+                      d_eta_star=rng.uniform(0.01, 1.0), dh_M=rng.uniform(0.0, 1.0),
+                      d_f=rng.choice([0.0, rng.uniform(0, 1), 1.0]), d_b=rng.choice([0.0, rng.uniform(0, 1), 1.0]))
+
+
+def random_points(rng, n):
+    """Views and the light's relation to the tangent u = +z: random, along +-u, and grazing."""
+    u = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (n, 3))
+    v = np.broadcast_to(np.array([1.0, 0.0, 0.0]), (n, 3))
+    wo = unit(rng.normal(size=(n, 3)))
+    kind = rng.integers(0, 4, n)
+    wo[kind == 1] = (0.0, 0.0, 1.0)                          # view along the tangent
+    wo[kind == 2] = (0.0, 0.0, -1.0)
+    wo[kind == 3] = unit(np.column_stack([rng.normal(size=(np.sum(kind == 3), 2)),
+                                          np.full(np.sum(kind == 3), 1e-4)]))   # grazing
+    return u.astype(F32), v.astype(F32), wo.astype(F32)
+
+
+def scattering_bound(prm):
+    """S_max of the module docstring."""
+    n_max = 2.0 + 1.0 / (4.0 * (1.0 - 1.0 / prm.eta)) + 2.0 * prm.k_G * prm.dh_M / (math.sqrt(2 * math.pi) * prm.w_c)
+    beta_min = min(prm.beta_R, prm.beta_TT, prm.beta_TRT)
+    return prm.s_M * closed_form.RATIO_MAX * n_max / (math.sqrt(2 * math.pi) * beta_min)
+
+
+def run_sweep(tabs, n_sets, seed=7):
+    rng = np.random.default_rng(seed)
+    worst, combos = 0.0, 0
+    for _ in range(n_sets):
+        prm = random_params(rng).validate()
+        axis = unit(rng.normal(size=3))
+        axis = rng.choice([axis, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])])   # light along u
+        lam = float(10.0 ** rng.uniform(-3, math.log10(4.0)))
+        lights = SRBFLights(axis[None].astype(F32), np.array([lam], F32), np.ones((1, 3), F32))
+        u, v, wo = random_points(rng, POINTS)
+        vis = rng.uniform(0.0, 1.0, (POINTS, 1)).astype(F32)
+        count = rng.choice(np.array([0.0, 1e-4, 0.5, 1.0, 10.0, 500.0, 1e4], F32), (POINTS, 1))
+        with np.errstate(all="ignore"):
+            out = dual_scattering.shade(prm, tabs, lights, u, v, wo, vis, count)
+        energy = float(srbf.srbf_integral(lam))
+        for name, x in out.items():
+            bad = ~np.isfinite(x) | (x < 0.0)
+            assert not bad.any(), (name, prm, lam, int(bad.sum()))
+        total = sum(out[t] for t in LOBES + ("MS",))
+        worst = max(worst, float(total.max()) / (2.0 * energy * scattering_bound(prm)))
+        combos += POINTS
+    return combos, worst
+
+
+@pytest.fixture(scope="module")
+def tabs():
+    return tables.load_or_bake()[0]
+
+
+def test_stress_sweep(tabs):
+    combos, worst = run_sweep(tabs, 100)
+    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 E_j S_max) = {worst:.3f} (bound 1)")
+    assert combos >= 100_000 and worst < 1.0
+
+
+@pytest.mark.stress
+def test_stress_sweep_long(tabs):
+    combos, worst = run_sweep(tabs, 1000, seed=8)
+    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 E_j S_max) = {worst:.3f} (bound 1)")
+    assert worst < 1.0
