@@ -220,6 +220,17 @@ def environment_from_world(world):
     return env, rotation, strength
 
 
+def environment_from_studio_light(name, rotation_z=0.0, strength=1.0):
+    """(EnvMap, rotation R with d_img = R d_world, strength) of a world studio light turned by rotation_z."""
+    import bpy
+    from mathutils import Euler
+    light = next((s for s in bpy.context.preferences.studio_lights if s.type == 'WORLD' and s.name == name), None)
+    if light is None:
+        raise ValueError(f"no world studio light named {name!r}: pick one of Blender's studio lights")
+    rotation = np.array(Euler((0.0, 0.0, float(rotation_z)), 'XYZ').to_matrix())
+    return EnvMap.from_file(light.path), rotation, float(strength)
+
+
 def look_at(eye, target, up=(0.0, 0.0, 1.0)):
     """World -> camera view matrix looking from eye to target (camera looks down -Z)."""
     eye, target, up = (np.asarray(x, np.float64) for x in (eye, target, up))

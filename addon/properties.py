@@ -10,6 +10,7 @@ import warnings
 
 import bpy
 
+from ..precompute import principled
 from ..precompute.params import DEG, HairParams
 
 _DEFAULT = HairParams()
@@ -26,6 +27,24 @@ def _angle(name, default_rad, soft, hard, description):
     return bpy.props.FloatProperty(name=name, default=default_rad / DEG, soft_min=soft[0], soft_max=soft[1],
                                    min=hard[0], max=hard[1], precision=2, description=description,
                                    update=_redraw)
+
+
+_STUDIO_ITEMS = []          # Blender needs the dynamic enum's items kept alive by Python
+
+
+def _studio_items(self, context):
+    """The world studio lights Blender knows (bundled and user-installed)."""
+    lights = getattr(getattr(context, "preferences", None), "studio_lights", ())
+    _STUDIO_ITEMS[:] = [(s.name, s.name.rsplit(".", 1)[0], s.path) for s in lights if s.type == 'WORLD'] or [
+        ('NONE', "(none)", "Blender has no world studio lights")]
+    return _STUDIO_ITEMS
+
+
+def _from_melanin(self, context):
+    """Melanin and redness are an artist's way to pick the absorption (Cycles' melanin formula, §11): they
+    overwrite it; the absorption stays the one value the look, presets and Cycles export carry."""
+    self.absorption = principled.melanin_absorption(self.melanin, self.melanin_redness)
+    _redraw(self, context)
 
 
 def _toggle(self, context):
@@ -53,6 +72,13 @@ class HairLookSettings(bpy.types.PropertyGroup):
         name="Absorption", size=3, default=_DEFAULT.sigma_a, min=0.0, max=1000.0, soft_max=10.0,
         description="Absorption coefficient per unit fibre radius, RGB (Cycles' Absorption Coefficient)",
         update=_redraw)
+    melanin: bpy.props.FloatProperty(name="Melanin", default=0.5, min=0.0, max=1.0, subtype='FACTOR',
+                                     update=_from_melanin,
+                                     description="Sets the absorption from a melanin amount (0 white, 0.25 blond, "
+                                                 "0.5 reddish to brown, 1 black), as Cycles' Principled Hair")
+    melanin_redness: bpy.props.FloatProperty(name="Redness", default=0.5, min=0.0, max=1.0, subtype='FACTOR',
+                                             update=_from_melanin,
+                                             description="Share of pheomelanin (red) in the melanin")
     ior: bpy.props.FloatProperty(name="IOR", default=_DEFAULT.eta, min=1.01, max=3.0, soft_min=1.3, soft_max=1.8,
                                  description="Index of refraction of the fibre", update=_redraw)
     eccentricity: bpy.props.FloatProperty(name="Eccentricity", default=_DEFAULT.ecc, min=0.5, max=1.0,
@@ -102,7 +128,14 @@ class HairLookSettings(bpy.types.PropertyGroup):
     environment: bpy.props.EnumProperty(
         name="Environment", default='WORLD', update=_redraw,
         items=(('WORLD', "Scene World", "The world's Environment Texture (with Mapping and Strength)"),
+               ('STUDIO', "Studio Light", "One of Blender's world studio lights (its HDRIs), rotated about Z"),
                ('FILE', "File", "An equirectangular EXR file")))
+    studio_light: bpy.props.EnumProperty(name="Studio Light", items=_studio_items, update=_redraw,
+                                         description="World studio light used when Environment is Studio Light")
+    studio_rotation: bpy.props.FloatProperty(name="Rotation", default=0.0, subtype='ANGLE', update=_redraw,
+                                             description="Rotation of the studio light about the world Z axis")
+    studio_strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=10.0,
+                                             update=_redraw, description="Scale of the studio light")
     environment_file: bpy.props.StringProperty(name="HDRI", subtype='FILE_PATH', update=_redraw,
                                                description="EXR file used when Environment is File")
 

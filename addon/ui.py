@@ -40,6 +40,9 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
             col.prop(look, "width_" + lobe)
             col.prop(look, "gain_" + lobe)
         col = layout.column(align=True)
+        row = col.row(align=True)
+        row.prop(look, "melanin")
+        row.prop(look, "melanin_redness")
         col.prop(look, "absorption")
         col.prop(look, "ior")
         col.prop(look, "eccentricity")
@@ -59,6 +62,10 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         col.prop(look, "environment")
         if look.environment == 'FILE':
             col.prop(look, "environment_file")
+        elif look.environment == 'STUDIO':
+            col.prop(look, "studio_light")
+            col.prop(look, "studio_rotation")
+            col.prop(look, "studio_strength")
         col.prop(look, "n_lights")
         col.prop(look, "light_cull")
         layout.operator("hair_look.refit")

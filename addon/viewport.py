@@ -63,6 +63,8 @@ def _fingerprint(obj, depsgraph):
 def _environment_key(look, scene):
     if look.environment == 'FILE':
         return ('FILE', look.environment_file, look.n_lights)
+    if look.environment == 'STUDIO':
+        return ('STUDIO', look.studio_light, look.studio_rotation, look.studio_strength, look.n_lights)
     world = scene.world
     tree = world.node_tree if world is not None else None
     nodes = tree.nodes if tree is not None else ()
@@ -85,6 +87,9 @@ def lights_for(obj, scene):
         return cached[1], cached[2]
     if look.environment == 'FILE':
         env, rotation, strength = EnvMap.from_file(look.environment_file), np.eye(3), 1.0
+    elif look.environment == 'STUDIO':
+        env, rotation, strength = extract.environment_from_studio_light(look.studio_light, look.studio_rotation,
+                                                                        look.studio_strength)
     else:
         env, rotation, strength = extract.environment_from_world(scene.world)
     lights, report = srbf.fit_srbf_cached(env, look.n_lights, user_cache())

@@ -27,7 +27,7 @@ LOG_T_MIN = -80.0          # T_f below e^-80 is 0 for the image: clamp the expon
 N_SMALL = 1e-3             # below this expected count, the n -> 0 series of §7.3
 KAPPA_MIN = 1e-30          # a uniform lobe (kappa = 0) has an infinite width
 V_SKIP = 1e-3              # §5.5: no single scattering from a light with V_j below this
-SHARED_WINDOW = 2.0        # channels share quadrature nodes while their union is at most this x the widest
+SHARED_WINDOW = 4.0        # channels share quadrature nodes while their union is at most this x the widest
 
 
 DualAverages = collections.namedtuple("DualAverages", "a_f a_b beta_f2 A_b Delta_b sigma_b")
@@ -158,7 +158,7 @@ def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
     f = inner(theta_c)(kappa') cos^2 x / cos^2 theta_d, inner(theta_c) set up once at the window's centre
     theta_c = (theta_o - mean mu3) / 2.  One node set covers the channels' windows (the §5.4 segment rule
     at the widest channel), each channel integrated against its own Gaussian product; where the windows
-    are too far apart to share nodes (their union wider than twice the widest; the stress sweep found
+    are too far apart to share nodes (their union wider than 4x the widest; the stress sweep found
     shared nodes giving 1e13 there), each channel is integrated on its own window and centre."""
     log_b, mu3, lam3, wide = cf.longitudinal_product(alpha, beta, theta_o[..., None], theta_j[..., None], lam_j)
     lo, hi, n = cf.quadrature_window(mu3, lam3)

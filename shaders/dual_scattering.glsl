@@ -12,7 +12,7 @@
 #define N_SMALL 1.0e-3
 #define KAPPA_MIN 1.0e-30
 #define V_SKIP 1.0e-3
-#define SHARED_WINDOW 2.0
+#define SHARED_WINDOW 4.0
 
 struct DualAverages {
   vec3 a_f;
@@ -285,16 +285,21 @@ vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float the
   float xa = min(min(lo.x, lo.y), lo.z);
   float xb = max(max(hi.x, hi.y), hi.z);
   vec3 span = hi - lo;
-  if (xb - xa <= SHARED_WINDOW * max(max(span.x, span.y), span.z)) {
-    return window_integral(lobe, prm, 0.5 * (theta_o - (mu3.x + mu3.y + mu3.z) / 3.0), xa, xb,
-                           max(max(n.x, n.y), n.z), log_b, mu3, lam3, beta, theta_o, phi_o, theta_j, phi_j, lam_j);
+  bool joint = xb - xa <= SHARED_WINDOW * max(max(span.x, span.y), span.z);
+  vec3 result = vec3(0.0);
+  for (int c = 0; c < (joint ? 1 : 3); c++) {     /* one call site: the shared window, or each channel's */
+    float theta_c = 0.5 * (theta_o - (joint ? (mu3.x + mu3.y + mu3.z) / 3.0 : mu3[c]));
+    vec3 r = window_integral(lobe, prm, theta_c, joint ? xa : lo[c], joint ? xb : hi[c],
+                             joint ? max(max(n.x, n.y), n.z) : n[c], log_b, mu3, lam3, beta, theta_o, phi_o,
+                             theta_j, phi_j, lam_j);
+    if (joint) {
+      result = r;
+    }
+    else {
+      result[c] = r[c];
+    }
   }
-  vec3 own;
-  for (int c = 0; c < 3; c++) {
-    own[c] = window_integral(lobe, prm, 0.5 * (theta_o - mu3[c]), lo[c], hi[c], n[c], log_b, mu3, lam3, beta,
-                             theta_o, phi_o, theta_j, phi_j, lam_j)[c];
-  }
-  return own;
+  return result;
 }
 
 /* §7.4: G_j = s_M sum_t of the lobes widened to sqrt(beta_t^2 + sigma_f^2) */

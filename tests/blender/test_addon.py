@@ -75,3 +75,66 @@ def test_panel_polls_only_hair_objects(registered):
     Ctx.object = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
     assert ui.HAIRLOOK_PT_panel.poll(Ctx())
     assert properties.HairLookSettings in properties.CLASSES
+
+
+def test_melanin_sets_the_absorption(registered):
+    """The melanin and redness sliders write Cycles' melanin absorption into the look's absorption."""
+    from hair_lookdev.precompute import principled
+    look = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair")).hair_look
+    look.melanin, look.melanin_redness = 0.3, 0.8
+    assert tuple(look.absorption) == pytest.approx(principled.melanin_absorption(0.3, 0.8), rel=1e-6)
+    assert look.to_params().sigma_a == pytest.approx(principled.melanin_absorption(0.3, 0.8), rel=1e-6)
+
+
+class FakeLayout:
+    """Records what the panel draws; every prop() must name a real property of its data."""
+
+    def __init__(self, log):
+        self.log = log
+        self.use_property_split = False
+        self.active = True
+
+    def _child(self, *args, **kwargs):
+        return FakeLayout(self.log)
+
+    row = column = box = _child
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, f"the panel draws a missing property {name!r}"
+        self.log.append(("prop", name))
+
+    def menu(self, name, **kwargs):
+        assert getattr(bpy.types, name, None) is not None, f"the panel shows a missing menu {name!r}"
+        self.log.append(("menu", name))
+
+    def operator(self, idname, **kwargs):
+        group, op = idname.split(".")
+        assert hasattr(getattr(bpy.ops, group), op), f"the panel shows a missing operator {idname!r}"
+        self.log.append(("operator", idname))
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+
+@pytest.mark.parametrize("environment", ["WORLD", "STUDIO", "FILE"])
+def test_panel_draws_every_setting(registered, environment):
+    """Draw the panel into a recording layout: every property, menu and operator it names exists, and
+    the switches, densities and quality settings of this version are on it."""
+    obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    obj.hair_look.environment = environment
+    log = []
+
+    class Panel:
+        layout = FakeLayout(log)
+
+    class Context:
+        object = obj
+    ui.HAIRLOOK_PT_panel.draw_header(Panel(), Context())
+    ui.HAIRLOOK_PT_panel.draw(Panel(), Context())
+    drawn = {name for kind, name in log if kind == "prop"}
+    for name in ("enabled", "use_single", "use_multiple", "use_shadows", "density_front", "density_back",
+                 "gain_MS", "ms_half_rate", "shadow_map_size", "light_cull", "melanin", "melanin_redness",
+                 "absorption", "n_lights"):
+        assert name in drawn, name
+    assert ("environment_file" in drawn) == (environment == "FILE")
+    assert ("studio_light" in drawn) == ("studio_rotation" in drawn) == (environment == "STUDIO")

@@ -117,3 +117,22 @@ def test_switching_the_look_off_frees_the_objects_buffers(lookdev_scene):
     draw(scene, True)
     assert hair.name not in viewport.STATE.geometry
     assert hair.name not in viewport.STATE.renderer._batches
+
+
+def test_studio_light_environment_matches_the_same_hdri_as_world(lookdev_scene):
+    """Environment 'Studio Light' fits Blender's bundled forest studio light: the same lights as the
+    world using forest.exr, turned by the studio rotation and scaled by its strength."""
+    scene, hair = lookdev_scene
+    look = hair.hair_look
+    look.n_lights = 12
+    world_lights, _ = viewport.lights_for(hair, scene)
+    viewport.STATE.forget(hair.name)
+    look.environment = 'STUDIO'
+    look.studio_light = "forest.exr"
+    look.studio_rotation, look.studio_strength = np.pi / 2, 2.0
+    lights, _ = viewport.lights_for(hair, scene)
+    turned = world_lights.rotated(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])).scaled(2.0)
+    np.testing.assert_allclose(lights.axes, turned.axes, atol=2e-3)
+    np.testing.assert_allclose(lights.amp, turned.amp, rtol=2e-2, atol=1e-3)
+    with pytest.raises(ValueError, match="studio light"):
+        extract.environment_from_studio_light("no-such-light.exr")
