@@ -27,6 +27,7 @@ LOG_T_MIN = -80.0          # T_f below e^-80 is 0 for the image: clamp the expon
 N_SMALL = 1e-3             # below this expected count, the n -> 0 series of §7.3
 KAPPA_MIN = 1e-30          # a uniform lobe (kappa = 0) has an infinite width
 V_SKIP = 1e-3              # §5.5: no single scattering from a light with V_j below this
+WEIGHT_REL = 1e-3          # channels weighing less than this share of the largest skip the MS integrals
 SHARED_WINDOW = 4.0        # channels share quadrature nodes while their union is at most this x the widest
 
 
@@ -151,7 +152,7 @@ def window_integral(inner, theta_c, xa, xb, n, log_b, mu3, lam3, wide, beta, the
     return np.where(live, np.exp(log_b) / (cf.SQRT_2PI * beta) * np.maximum(q, 0.0), 0.0)   # f >= 0: no round-off sign
 
 
-def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
+def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j, weight):
     """§7.4-7.5 outer integral of a smooth lobe: int g(theta_i; 2 alpha - theta_o, 2 sqrt2 beta) g^c(theta_i;
     theta_j, lam_j) f(theta_i) dtheta_i / (sqrt(2 pi) beta) per channel, alpha and beta (..., 3).
 
@@ -159,13 +160,17 @@ def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
     theta_c = (theta_o - mean mu3) / 2.  One node set covers the channels' windows (the §5.4 segment rule
     at the widest channel), each channel integrated against its own Gaussian product; where the windows
     are too far apart to share nodes (their union wider than 4x the widest; the stress sweep found
-    shared nodes giving 1e13 there), each channel is integrated on its own window and centre."""
+    shared nodes giving 1e13 there), each channel is integrated on its own window and centre.  Channels
+    whose ``weight`` (what multiplies the result) is below WEIGHT_REL of the largest are left out (0)."""
     log_b, mu3, lam3, wide = cf.longitudinal_product(alpha, beta, theta_o[..., None], theta_j[..., None], lam_j)
     lo, hi, n = cf.quadrature_window(mu3, lam3)
+    kept = weight > WEIGHT_REL * np.max(weight, axis=-1, keepdims=True)
+    log_b = np.where(kept, log_b, -np.inf)
+    lo, hi = np.where(kept, lo, np.max(hi, axis=-1, keepdims=True)), np.where(kept, hi, np.min(lo, axis=-1, keepdims=True))
     xa, xb = np.min(lo, axis=-1), np.max(hi, axis=-1)
     args = (log_b, mu3, lam3, wide, beta, theta_o, theta_j, lam_j)
     joint = window_integral(inner, 0.5 * (theta_o - np.sum(mu3, axis=-1) / 3.0), xa, xb, np.max(n, axis=-1), *args)
-    shared = (xb - xa) <= SHARED_WINDOW * np.max(hi - lo, axis=-1)
+    shared = (xb - xa) <= SHARED_WINDOW * np.max(np.maximum(hi - lo, 0.0), axis=-1)
     if np.all(shared):
         return joint
     own = np.stack([window_integral(inner, 0.5 * (theta_o - mu3[..., c]), lo[..., c], hi[..., c], n[..., c],
@@ -173,8 +178,9 @@ def smooth_lobe_srbf(inner, alpha, beta, theta_o, theta_j, lam_j):
     return np.where(shared[..., None], joint, own)
 
 
-def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2):
-    """§7.4: G_j = s_M sum_t of the lobes widened to sqrt(beta_t^2 + sigma_f^2), (..., 3)."""
+def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2, t_f):
+    """§7.4: G_j = s_M sum_t of the lobes widened to sqrt(beta_t^2 + sigma_f^2), (..., 3); t_f (the
+    forward transmittance that multiplies it) leaves out the channels where it is negligible."""
     total = 0.0
     for lobe in LOBES:
         alpha, beta = prm.lobe(lobe)
@@ -183,7 +189,7 @@ def global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sig
             g = global_lobe(lobe, prm, tables, theta_c, sigma_a, phi_o, phi_j)
             return lambda kappa_p: global_inner(lobe, tables, g, kappa_p)
         total = total + smooth_lobe_srbf(inner, np.full_like(sigma_f2, alpha), np.sqrt(beta * beta + sigma_f2),
-                                         theta_o, theta_j, lam_j)
+                                         theta_o, theta_j, lam_j, t_f)
     return prm.s_M * total
 
 
@@ -193,7 +199,7 @@ def backscatter_term(avg, theta_o, theta_j, lam_j, spread2):
     def inner(theta_c):
         return lambda kappa_p: circ_integral_kappa(kappa_p)[..., None]
     width = np.sqrt(np.square(avg.sigma_b) + spread2)
-    return 2.0 * avg.A_b / math.pi * smooth_lobe_srbf(inner, avg.Delta_b, width, theta_o, theta_j, lam_j)
+    return 2.0 * avg.A_b / math.pi * smooth_lobe_srbf(inner, avg.Delta_b, width, theta_o, theta_j, lam_j, avg.A_b)
 
 
 def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visibility, count, direct):
@@ -203,7 +209,7 @@ def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visi
     avg = dual_averages(att, prm)
     t_f, sigma_f2 = forward_scattering(avg, count, prm.d_f)
     local = backscatter_term(avg, theta_o, theta_j, lam_j, 0.0)
-    scattered = (global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2)
+    scattered = (global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2, t_f)
                  + math.pi * prm.d_b * backscatter_term(avg, theta_o, theta_j, lam_j, sigma_f2))
     v = np.asarray(visibility)[..., None]
     return np.asarray(direct)[..., None] * prm.d_b * local + (1.0 - v) * t_f * prm.d_f * scattered

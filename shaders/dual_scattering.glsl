@@ -13,6 +13,7 @@
 #define KAPPA_MIN 1.0e-30
 #define V_SKIP 1.0e-3
 #define SHARED_WINDOW 4.0
+#define WEIGHT_REL 1.0e-3
 
 struct DualAverages {
   vec3 a_f;
@@ -267,9 +268,10 @@ vec3 window_integral(int lobe, HairParams prm, float theta_c, float xa, float xb
 
 /* §7.4-7.5 outer integral of a smooth lobe, per channel (alpha, beta per channel):
  * int g(x; 2 alpha - theta_o, 2 sqrt2 beta) g^c(x; theta_j, lam_j) f(x) dx / (sqrt(2 pi) beta), on nodes
- * shared by the channels, or on each channel's own window where the windows lie too far apart */
+ * shared by the channels, or on each channel's own window where the windows lie too far apart; channels
+ * whose weight is below WEIGHT_REL of the largest are left out */
 vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float theta_o, float phi_o, float theta_j,
-                      float phi_j, float lam_j)
+                      float phi_j, float lam_j, vec3 weight)
 {
   vec3 log_b, mu3, lam3, lo, hi, n;
   for (int c = 0; c < 3; c++) {
@@ -282,9 +284,14 @@ vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float the
     hi[c] = win.y;
     n[c] = win.z;
   }
+  bvec3 kept = greaterThan(weight, vec3(WEIGHT_REL * max(max(weight.x, weight.y), weight.z)));
+  log_b = mix(vec3(-1.0e30), log_b, kept);
+  vec3 lo_all = lo;
+  lo = mix(vec3(max(max(hi.x, hi.y), hi.z)), lo, kept);
+  hi = mix(vec3(min(min(lo_all.x, lo_all.y), lo_all.z)), hi, kept);
   float xa = min(min(lo.x, lo.y), lo.z);
   float xb = max(max(hi.x, hi.y), hi.z);
-  vec3 span = hi - lo;
+  vec3 span = max(hi - lo, vec3(0.0));
   bool joint = xb - xa <= SHARED_WINDOW * max(max(span.x, span.y), span.z);
   vec3 result = vec3(0.0);
   for (int c = 0; c < (joint ? 1 : 3); c++) {     /* one call site: the shared window, or each channel's */
@@ -303,12 +310,13 @@ vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float the
 }
 
 /* §7.4: G_j = s_M sum_t of the lobes widened to sqrt(beta_t^2 + sigma_f^2) */
-vec3 global_term(HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j, float lam_j, vec3 sigma_f2)
+vec3 global_term(HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j, float lam_j, vec3 sigma_f2,
+                 vec3 t_f)
 {
   vec3 total = vec3(0.0);
   for (int t = 0; t < 3; t++) {
     total += smooth_lobe_srbf(t, prm, vec3(prm.alpha[t]), sqrt(prm.beta[t] * prm.beta[t] + sigma_f2), theta_o,
-                              phi_o, theta_j, phi_j, lam_j);
+                              phi_o, theta_j, phi_j, lam_j, t_f);
   }
   return prm.s_M * total;
 }
@@ -317,7 +325,7 @@ vec3 global_term(HairParams prm, float theta_o, float phi_o, float theta_j, floa
 vec3 backscatter_term(HairParams prm, DualAverages avg, float theta_o, float theta_j, float lam_j, vec3 spread2)
 {
   vec3 width = sqrt(avg.sigma_b * avg.sigma_b + spread2);
-  return 2.0 * avg.A_b / PI * smooth_lobe_srbf(3, prm, avg.Delta_b, width, theta_o, 0.0, theta_j, 0.0, lam_j);
+  return 2.0 * avg.A_b / PI * smooth_lobe_srbf(3, prm, avg.Delta_b, width, theta_o, 0.0, theta_j, 0.0, lam_j, avg.A_b);
 }
 
 /* §7.6: multiple scattering of one unit SRBF: direct d_b B^d + (1 - V) T_f d_f [G + pi d_b B^s] */
@@ -328,7 +336,7 @@ vec3 dual_light(HairParams prm, float theta_o, float phi_o, float theta_j, float
   vec3 t_f, sigma_f2;
   forward_scattering(avg, count, prm.d_f, t_f, sigma_f2);
   vec3 local = backscatter_term(prm, avg, theta_o, theta_j, lam_j, vec3(0.0));
-  vec3 scattered = global_term(prm, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_f2) +
+  vec3 scattered = global_term(prm, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_f2, t_f) +
                    PI * prm.d_b * backscatter_term(prm, avg, theta_o, theta_j, lam_j, sigma_f2);
   return direct * prm.d_b * local + (1.0 - visibility) * t_f * prm.d_f * scattered;
 }

@@ -101,12 +101,12 @@ def test_global_and_local_terms_match_quadrature(tabs):
         prm = params(sigma, beta_r)
         s = np.asarray(sigma, F32)
         avg = ds.dual_averages({t: ds.lobe_attenuations(t, prm, tabs, F32(theta_j), s) for t in LOBES}, prm)
-        _, sigma_f2 = ds.forward_scattering(avg, F32(n), prm.d_f)
+        t_f, sigma_f2 = ds.forward_scattering(avg, F32(n), prm.d_f)
         twin = {"G": [], "Bd": [], "Bs": []}
         ref = {"G": [], "Bd": [], "Bs": []}
         for dphi in AZIMUTHS:
             twin["G"].append(ds.global_term(prm, tabs, F32(theta_o), F32(dphi), F32(theta_j), F32(0.0), F32(lam),
-                                            s, sigma_f2))
+                                            s, sigma_f2, t_f))
             ref["G"].append(gd.global_reference(prm, theta_o, dphi, theta_j, 0.0, lam, sigma_f2.astype(float)))
         for name, spread in (("Bd", 0.0), ("Bs", sigma_f2)):
             twin[name].append(ds.backscatter_term(avg, F32(theta_o), F32(theta_j), F32(lam), spread))
@@ -115,7 +115,8 @@ def test_global_and_local_terms_match_quadrature(tabs):
             g, r = np.array(twin[name]), np.array(ref[name])
             assert np.all(np.isfinite(g)) and np.all(g >= 0.0)
             scale = np.max(np.abs(r), axis=0)
-            live = scale > 1e-6
+            weight = t_f if name == "G" else avg.A_b                  # channels the twin skips as negligible
+            live = (scale > 1e-6) & (weight > ds.WEIGHT_REL * weight.max())
             if np.any(live):
                 worst[name] = max(worst[name], float(np.max(np.abs(g - r)[:, live] / scale[live])))
     print("worst relative error (twin vs quadrature):", {k: round(v, 4) for k, v in worst.items()})
