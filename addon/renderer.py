@@ -170,7 +170,6 @@ class HairRenderer:
         self._versions = {}
         self._maps = {}
         self._targets = {}
-        import gpu
         from gpu_extras.batch import batch_for_shader
         self._fullscreen = batch_for_shader(self._composite_shader, 'TRIS',
                                             {"a_corner": [(-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0)]})
@@ -345,7 +344,7 @@ class HairRenderer:
         return self._targets[k]
 
     def _bind_shading(self, shader, gbuffer, maps):
-        """Uniform buffers, tables, G-buffer, opacity maps (or stand-ins) and pass flags of a shading pass."""
+        """Uniform buffers, tables, G-buffer and opacity maps (or stand-ins) of a shading pass."""
         shader.bind()
         shader.uniform_block("hair", self._ubo)
         for name, tex in self._textures.items():

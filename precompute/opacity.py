@@ -18,10 +18,8 @@ import math
 
 import numpy as np
 
-LAYERS = 4
 LAYER_GROWTH = (1.0, 2.0, 4.0, 8.0)   # layer ends D_k = first layer depth x these (Yuksel & Keyser 2008)
 EMPTY_DEPTH = 1.0e30                  # z0 of a texel no strand covers
-COVERAGE_MAX = 0.9999                 # per-fragment coverage clamp, as in the coverage pass
 
 
 def light_basis(axes):
@@ -48,11 +46,6 @@ def light_space(p, centre, radius, e1, e2, xi):
     """(x, y) in [-1, 1] and depth z in [0, 2R] of points p (..., 3) in one light's map."""
     d = np.asarray(p, dtype=np.float64) - centre
     return d @ e1 / radius, d @ e2 / radius, radius - d @ xi
-
-
-def fragment_optical_depth(coverage):
-    """tau_s = -ln(1 - alpha_s) of one strand fragment (coverage clamped as in the coverage pass)."""
-    return -np.log1p(-np.minimum(coverage, COVERAGE_MAX))
 
 
 def layer_value(dz, cumulative, ends):
