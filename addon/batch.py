@@ -98,9 +98,9 @@ def settings_of(obj):
     look = getattr(obj, "hair_look", None)
     if look is None:
         from ..precompute.params import HairParams
-        return HairParams(), ("R", "TT", "TRT"), 30, (1.0, 1.0, 1.0, 1.0), (True, True, False, 0.0), ShadowSettings()
-    return (look.to_params(), look.lobes(), look.n_lights, look.gains(),
-            (look.use_multiple, look.use_shadows, look.ms_half_rate, look.light_cull), look.shadow_settings())
+        return HairParams(), ("R", "TT", "TRT"), (30, 0.0), (1.0, 1.0, 1.0, 1.0), (True, True, False, 0.0), ShadowSettings()
+    return (look.to_params(), look.lobes(solo=False), (look.n_lights, look.fit_target), look.gains(solo=False),
+            (look.multiple(solo=False), look.use_shadows, look.ms_half_rate, look.light_cull), look.shadow_settings())
 
 
 def environment(scene, env_path):
@@ -145,11 +145,11 @@ def render_frames(scene, args, log=print) -> list:
         view_proj, eye, pixel = extract.camera_view(cam, width, height)
         total = None
         for obj in scene_hair(scene):
-            prm, lobes, n_lights, gains, switches, renderer.shadow_settings = settings_of(obj)
+            prm, lobes, fit, gains, switches, renderer.shadow_settings = settings_of(obj)
             multiple, shadows, renderer.ms_half_rate, renderer.cull_fraction = switches
-            n = args.lights or n_lights
+            n = (args.lights, 0.0) if args.lights else fit           # (light count or the most, target error)
             if n not in fitted:
-                lights, _ = srbf.fit_srbf_cached(env, n, user_cache())
+                lights, _ = srbf.fit_srbf_to_error(env, n[1], n[0], user_cache())
                 fitted[n] = lights.rotated(rotation).scaled(strength)
             renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
             renderer.set_lighting(prm, fitted[n], lobes, multiple, shadows)

@@ -5,18 +5,50 @@ Data flows one way: Blender data -> these functions -> numpy -> the renderer.  O
 """
 from __future__ import annotations
 
+import collections
 import math
 import warnings
 
 import numpy as np
 
+from ..precompute import principled
 from ..precompute.envmap import EnvMap
-from .renderer import HairGeometry
+from .renderer import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_bytes
 
 DEFAULT_RADIUS = 0.00004            # metres: a human hair radius (40 micrometres) where none is given
 SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
 LOBE_ATTRIBUTES = ("shift_scale", "width_scale", "ior")   # per-point or per-curve FLOAT modifiers
 LOBE_DEFAULTS = (1.0, 1.0, 0.0)      # no change; IOR 0 means the global IOR
+IOR_LIMITS = (1.01, 3.0)
+
+
+class Mapping(collections.namedtuple("Mapping", "target attribute source target_range")):
+    """A parameter driven by a Curves attribute: ``target`` one of 'ABSORPTION' (a colour or vector
+    attribute, per channel), 'MELANIN' (a float, through Cycles' melanin formula), 'SHIFT', 'WIDTH' (lobe
+    scales), 'IOR'; the value maps linearly from ``source`` (lo, hi), clamped, onto ``target_range``; a
+    ``source`` of None passes it through unchanged (the built-in names of SIGMA_ATTRIBUTE and LOBE_ATTRIBUTES)."""
+
+
+BUILT_IN = (Mapping('ABSORPTION', SIGMA_ATTRIBUTE, None, None),
+            *(Mapping(t, n, None, None) for t, n in zip(('SHIFT', 'WIDTH', 'IOR'), LOBE_ATTRIBUTES)))
+
+
+def attribute_mappings(look):
+    """The mappings of a look's ``attribute_maps`` (None: no look), then the built-in attribute names for
+    the targets no mapping drives (a MELANIN mapping drives the absorption)."""
+    user = tuple(Mapping(m.target, m.attribute, (m.from_min, m.from_max), (m.to_min, m.to_max))
+                 for m in (look.attribute_maps if look is not None else ()) if m.attribute)
+    driven = {('ABSORPTION' if m.target == 'MELANIN' else m.target) for m in user}
+    return user + tuple(m for m in BUILT_IN if m.target not in driven)
+
+
+def map_range(values, source, target_range):
+    """``values`` mapped linearly from ``source`` onto ``target_range``, clamped to it (None: unchanged)."""
+    if source is None:
+        return values
+    (a, b), (lo, hi) = source, target_range
+    t = np.clip((values - a) / (b - a), 0.0, 1.0) if b != a else (values >= a).astype(np.float32)
+    return (lo + t * (hi - lo)).astype(np.float32)
 
 
 class ExtractionWarning(UserWarning):
@@ -29,23 +61,29 @@ def _read(collection, attr, n, width, dtype=np.float32):
     return out.reshape(n, width) if width > 1 else out
 
 
-def _attribute(curves, name):
-    """(values (n, k) float32, domain) of a Curves attribute, or None (with a warning when the
-    attribute exists but has a domain or type that cannot drive a parameter)."""
+def attribute_values(curves, name):
+    """(values (n, k) float32, domain) of a float, vector or colour attribute on points or curves, or None."""
     a = curves.attributes.get(name)
-    if a is None:
+    if a is None or a.domain not in ('POINT', 'CURVE'):
         return None
     n = len(a.data)
-    if a.domain in ('POINT', 'CURVE'):
-        if a.data_type == 'FLOAT':
-            return _read(a.data, "value", n, 1)[:, None], a.domain
-        if a.data_type == 'FLOAT_VECTOR':
-            return _read(a.data, "vector", n, 3), a.domain
-        if a.data_type == 'FLOAT_COLOR':
-            return _read(a.data, "color", n, 4)[:, :3], a.domain
-    warnings.warn(f"attribute {name!r} ({a.data_type} on {a.domain}) is ignored: use a float, vector or "
-                  "colour attribute on points or curves", ExtractionWarning, stacklevel=3)
+    if a.data_type == 'FLOAT':
+        return _read(a.data, "value", n, 1)[:, None], a.domain
+    if a.data_type == 'FLOAT_VECTOR':
+        return _read(a.data, "vector", n, 3), a.domain
+    if a.data_type == 'FLOAT_COLOR':
+        return _read(a.data, "color", n, 4)[:, :3], a.domain
     return None
+
+
+def _attribute(curves, name):
+    """attribute_values, with a warning when the attribute exists but cannot drive a parameter."""
+    found = attribute_values(curves, name)
+    a = curves.attributes.get(name)
+    if found is None and a is not None:
+        warnings.warn(f"attribute {name!r} ({a.data_type} on {a.domain}) is ignored: use a float, vector or "
+                      "colour attribute on points or curves", ExtractionWarning, stacklevel=4)
+    return found
 
 
 def curve_tangents(positions, offsets):
@@ -125,9 +163,11 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, lobe
 
 
 def hair_from_object(obj, depsgraph):
-    """World-space HairGeometry of a Curves object as evaluated (geometry-nodes hair included)."""
+    """World-space HairGeometry of a Curves object as evaluated (geometry-nodes hair included), with the
+    per-strand parameters its look's attribute mappings (or the built-in attribute names) give."""
     cv = obj.evaluated_get(depsgraph).data
     n_points, n_curves = len(cv.points), len(cv.curves)
+    check_budget(obj.name, n_points, n_curves)
     positions = _read(cv.position_data, "vector", n_points, 3)
     offsets = (_read(cv.curve_offset_data, "value", n_curves + 1, 1, np.int32) if n_curves
                else np.zeros(1, np.int32))                 # an empty Curves has no offset entries
@@ -135,21 +175,59 @@ def hair_from_object(obj, depsgraph):
     r = cv.attributes.get("radius")
     if r is not None and r.domain == 'POINT':
         radius = _read(r.data, "value", n_points, 1)
-    counts = np.diff(offsets)
-    sigma = _per_point(cv, SIGMA_ATTRIBUTE, counts, 3)
-    lobe = None
-    if any(cv.attributes.get(name) is not None for name in LOBE_ATTRIBUTES):
-        lobe = np.stack([_per_point(cv, name, counts, 1, default)[:, 0]
-                         for name, default in zip(LOBE_ATTRIBUTES, LOBE_DEFAULTS)], -1)
+    look = getattr(obj, "hair_look", None)
+    sigma, lobe = strand_parameters(cv, np.diff(offsets), attribute_mappings(look),
+                                    look.melanin_redness if look is not None else 0.5)
     return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world), lobe)
 
 
-def _per_point(curves, name, counts, width, default=None):
-    """Attribute ``name`` as (P, width) per point (curve values repeated), or filled with ``default``
-    (None: return None) when the Curves lack it."""
+def check_budget(name, n_points, n_curves, budget=None):
+    """GeometryTooLarge (naming the size, the budget and the fix) before a too large groom is read."""
+    budget = GEOMETRY_BUDGET if budget is None else budget
+    need = geometry_bytes(n_points, n_curves)
+    if need > budget:
+        raise GeometryTooLarge(
+            f"hair object {name!r} has {n_points:,} points in {n_curves:,} curves: its GPU buffers would take "
+            f"{need / 2 ** 30:.2f} GiB, over the {budget / 2 ** 30:.2f} GiB budget (about "
+            f"{budget // geometry_bytes(1, 0):,} points). Show fewer strands or points in the viewport "
+            "(e.g. the Curves' Density or a Resample Curves node) and render the full groom with Cycles")
+
+
+def strand_parameters(curves, counts, mappings, redness):
+    """(sigma (P, 3) or None, lobe modifiers (P, 3) or None) per point from the mapped attributes; a
+    mapping whose attribute is missing (user mappings only) or has the wrong kind is ignored with a warning."""
+    sigma, lobe = None, {}
+    for m in mappings:
+        width = 3 if m.target == 'ABSORPTION' else 1
+        values = _per_point(curves, m.attribute, counts, width, user=m.source is not None)
+        if values is None:
+            continue
+        values = map_range(values, m.source, m.target_range)
+        if m.target == 'MELANIN':
+            mt = -np.log(np.maximum(1.0 - np.clip(values, 0.0, 1.0), 1e-4))
+            sigma = (mt * ((1.0 - redness) * np.asarray(principled.EUMELANIN)
+                           + redness * np.asarray(principled.PHEOMELANIN))).astype(np.float32)
+        elif m.target == 'ABSORPTION':
+            sigma = np.maximum(values, 0.0)
+        else:
+            v = values[:, 0]
+            lobe[m.target] = np.where(v > 0.0, np.clip(v, *IOR_LIMITS), 0.0) if m.target == 'IOR' else v  # IOR 0: the look's
+    if not lobe:
+        return sigma, None
+    n = int(counts.sum())
+    return sigma, np.stack([lobe.get(t, np.full(n, d, np.float32))
+                            for t, d in zip(('SHIFT', 'WIDTH', 'IOR'), LOBE_DEFAULTS)], -1)
+
+
+def _per_point(curves, name, counts, width, user=False):
+    """Attribute ``name`` as (P, width) per point (curve values repeated), or None when the Curves lack
+    it (with a warning for a mapping the artist set up); a float drives all three absorption channels."""
     found = _attribute(curves, name)
     if found is None:
-        return None if default is None else np.full((int(counts.sum()), width), default, np.float32)
+        if user and curves.attributes.get(name) is None:
+            warnings.warn(f"attribute {name!r} not found on the hair: its mapping is ignored (check the name "
+                          f"in the Attribute Mappings)", ExtractionWarning, stacklevel=3)
+        return None
     values, domain = found
     values = np.broadcast_to(values[:, :width], (len(values), width))
     return np.repeat(values, counts, axis=0) if domain == 'CURVE' else values

@@ -3,11 +3,16 @@
 A preset holds the artist settings of ``HairLookSettings`` (not the environment).  Applying one is
 all or nothing: a malformed file, an unknown key, a wrong type, an out-of-range value or a newer
 schema version is rejected with a message naming it, and the settings stay as they were.
+
+The preset menu lists the bundled looks and the artist's own, saved as the same JSON into a user
+folder (Blender's per-extension user folder).  Blender's own preset system stores presets as Python
+scripts it executes; JSON keeps a shared or downloaded preset data, checked before anything changes.
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 
 from ..precompute.cache import write_bytes_atomic
 
@@ -17,7 +22,7 @@ MAX_BYTES = 1 << 20
 LIBRARY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "presets")
 KEYS = ("shift_R", "shift_TT", "shift_TRT", "width_R", "width_TT", "width_TRT", "absorption", "ior",
         "eccentricity", "glint", "caustic_width", "lobe_R", "lobe_TT", "lobe_TRT",
-        "gain_R", "gain_TT", "gain_TRT")
+        "gain_R", "gain_TT", "gain_TRT", "density_front", "density_back", "gain_MS")
 
 
 class PresetError(ValueError):
@@ -94,3 +99,44 @@ def library() -> dict:
     """Bundled presets: name -> path."""
     return {os.path.splitext(f)[0]: os.path.join(LIBRARY, f) for f in sorted(os.listdir(LIBRARY))
             if f.endswith(".json")}
+
+
+def user_presets(folder) -> dict:
+    """The artist's saved presets in ``folder``: name -> path."""
+    if not folder or not os.path.isdir(folder):
+        return {}
+    return {os.path.splitext(f)[0]: os.path.join(folder, f) for f in sorted(os.listdir(folder))
+            if f.endswith(".json") and not f.startswith(".")}
+
+
+def file_name(name) -> str:
+    """A preset name as a safe file stem (letters, digits, '-', '_'; spaces become '_')."""
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", name.strip()).strip("_")
+    if not stem:
+        raise PresetError(f"preset name {name!r} has no letters or digits: type a name")
+    return stem
+
+
+def find(name, folder) -> str:
+    """The path of the preset called ``name``: the artist's own first, then the bundled ones."""
+    path = user_presets(folder).get(name) or library().get(name)
+    if path is None:
+        raise PresetError(f"no preset named {name!r}; known: {', '.join(sorted({**library(), **user_presets(folder)}))}")
+    return path
+
+
+def add(look, name, folder) -> str:
+    """Save the settings as the artist's preset ``name`` (replacing one of that name); returns its path."""
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, file_name(name) + ".json")
+    save(look, path, name.strip())
+    return path
+
+
+def remove(name, folder) -> None:
+    """Delete the artist's preset ``name``; the bundled looks cannot be removed."""
+    path = user_presets(folder).get(name) or user_presets(folder).get(file_name(name))
+    if path is None:
+        raise PresetError(f"{name!r} is bundled with the add-on and cannot be removed" if name in library()
+                          else f"no saved preset named {name!r}")
+    os.remove(path)

@@ -58,6 +58,28 @@ def _toggle(self, context):
     _redraw(self, context)
 
 
+class HairLookAttributeMap(bpy.types.PropertyGroup):
+    """One parameter driven by a named Curves attribute (painted, or made by geometry nodes)."""
+    attribute: bpy.props.StringProperty(name="Attribute", update=_redraw,
+                                        description="Name of a point or curve attribute of the hair (float or colour)")
+    target: bpy.props.EnumProperty(
+        name="Drives", default='MELANIN', update=_redraw,
+        items=(('MELANIN', "Melanin", "A float: melanin 0-1 per strand (Cycles' formula, with the look's redness)"),
+               ('ABSORPTION', "Absorption", "A colour or vector: absorption per channel (a float: all three)"),
+               ('SHIFT', "Shift Scale", "A float scaling the three lobe shifts"),
+               ('WIDTH', "Width Scale", "A float scaling the three lobe widths"),
+               ('IOR', "IOR", "A float: the index of refraction (1.01-3)")),
+        description="The parameter the attribute drives")
+    from_min: bpy.props.FloatProperty(name="From Min", default=0.0, update=_redraw,
+                                      description="Attribute value mapped to To Min")
+    from_max: bpy.props.FloatProperty(name="From Max", default=1.0, update=_redraw,
+                                      description="Attribute value mapped to To Max")
+    to_min: bpy.props.FloatProperty(name="To Min", default=0.0, update=_redraw,
+                                    description="Parameter value at From Min (values beyond the range are clamped)")
+    to_max: bpy.props.FloatProperty(name="To Max", default=1.0, update=_redraw,
+                                    description="Parameter value at From Max")
+
+
 class HairLookSettings(bpy.types.PropertyGroup):
     enabled: bpy.props.BoolProperty(name="Hair Look", default=False, update=_toggle,
                                     description="Draw this hair with the real-time Marschner shader")
@@ -96,6 +118,12 @@ class HairLookSettings(bpy.types.PropertyGroup):
                                      description="Scale of the TT lobe in the beauty")
     gain_TRT: bpy.props.FloatProperty(name="TRT Gain", default=1.0, min=0.0, max=100.0, soft_max=4.0,
                                       update=_redraw, description="Scale of the TRT lobe in the beauty")
+    solo: bpy.props.EnumProperty(
+        name="Solo", default='ALL', update=_redraw,
+        items=(('ALL', "All", "Show every enabled term"), ('R', "R", "Show only the primary reflection"),
+               ('TT', "TT", "Show only the transmission"), ('TRT', "TRT", "Show only the internal reflection"),
+               ('MS', "MS", "Show only the multiple scattering")),
+        description="Show one term alone in the viewport (only its shader code runs); batch renders keep all")
     use_single: bpy.props.BoolProperty(name="Single Scattering", default=True, update=_redraw,
                                         description="R, TT and TRT (the enabled lobes) under the SRBF lights")
     use_multiple: bpy.props.BoolProperty(name="Multiple Scattering", default=True, update=_redraw,
@@ -123,8 +151,13 @@ class HairLookSettings(bpy.types.PropertyGroup):
         items=tuple((str(n), f"{n} px", f"{n} x {n} texels per light") for n in (64, 128, 256, 512)),
         description="Resolution of each light's opacity map (memory grows with lights x size^2)")
     n_lights: bpy.props.IntProperty(name="SRBF Lights", default=30, min=1, max=128, soft_min=10, soft_max=64,
-                                    description="Number of spherical Gaussian lights fitted to the environment",
+                                    description="Number of spherical Gaussian lights fitted to the environment "
+                                                "(the most, with a target fit error)",
                                     update=_redraw)
+    fit_target: bpy.props.FloatProperty(
+        name="Target Fit Error", default=0.0, min=0.0, max=1.0, soft_max=0.5, subtype='FACTOR', update=_redraw,
+        description="When above 0: the fewest SRBF lights (8, 16, 32, 64, then SRBF Lights as the most) whose "
+                    "relative L2 fit error is at most this; 0 fits exactly SRBF Lights")
     environment: bpy.props.EnumProperty(
         name="Environment", default='WORLD', update=_redraw,
         items=(('WORLD', "Scene World", "The world's Environment Texture (with Mapping and Strength)"),
@@ -139,15 +172,23 @@ class HairLookSettings(bpy.types.PropertyGroup):
     environment_file: bpy.props.StringProperty(name="HDRI", subtype='FILE_PATH', update=_redraw,
                                                description="EXR file used when Environment is File")
 
-    def lobes(self):
-        """The single-scattering lobes to evaluate (none when single scattering is off)."""
-        return tuple(t for t in ("R", "TT", "TRT") if getattr(self, "lobe_" + t) and self.use_single)
+    attribute_maps: bpy.props.CollectionProperty(type=HairLookAttributeMap, name="Attribute Mappings")
 
-    def gains(self):
-        """Weights of R, TT, TRT and MS in the beauty (0 for what is switched off)."""
-        lobes = self.lobes()
+    def lobes(self, solo=True):
+        """The single-scattering lobes to evaluate: none when single scattering is off, only the soloed one
+        while a term is soloed (the viewport; batch renders pass solo=False and keep every layer)."""
+        return tuple(t for t in ("R", "TT", "TRT") if getattr(self, "lobe_" + t) and self.use_single
+                     and (not solo or self.solo in ('ALL', t)))
+
+    def multiple(self, solo=True):
+        """Whether multiple scattering is evaluated (on, and not hidden by a solo)."""
+        return self.use_multiple and (not solo or self.solo in ('ALL', 'MS'))
+
+    def gains(self, solo=True):
+        """Weights of R, TT, TRT and MS in the beauty (0 for what is switched off or not soloed)."""
+        lobes = self.lobes(solo)
         return tuple(float(getattr(self, "gain_" + t)) * (t in lobes) for t in ("R", "TT", "TRT")) + (
-            float(self.gain_MS) * self.use_multiple,)
+            float(self.gain_MS) * self.multiple(solo),)
 
     def shadow_settings(self):
         from .opacity_maps import ShadowSettings
@@ -170,7 +211,7 @@ class HairLookSettings(bpy.types.PropertyGroup):
         return HairParams(sigma_a=sigma, **values).validate()
 
 
-CLASSES = (HairLookSettings,)
+CLASSES = (HairLookAttributeMap, HairLookSettings)
 
 
 def register():

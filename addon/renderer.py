@@ -23,6 +23,17 @@ from .opacity_maps import Bounds, OpacityMaps, OpacityPasses, ShadowSettings
 from .paths import user_cache
 
 MAX_LIGHTS = 128
+VERTEX_FLOATS = 19                  # a_pos, a_tan, a_nrm, a_side, a_radius, a_sigma, a_lobe
+GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 6M points)
+
+
+def geometry_bytes(n_points, n_curves):
+    """GPU bytes of a groom: two ribbon vertices per point, two triangles (six int32) per segment."""
+    return 2 * n_points * VERTEX_FLOATS * 4 + 6 * max(n_points - n_curves, 0) * 4
+
+
+class GeometryTooLarge(ValueError):
+    """A groom whose buffers would exceed the geometry budget; checked before anything is read or uploaded."""
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
 MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT = 8, 16, 32, 64   # SHADE_FLAGS of a shading variant
 OUTPUTS = LOBES + ("MS",)

@@ -4,6 +4,32 @@ import bpy
 from . import viewport
 
 
+def draw_error(layout, error, max_lines=12):
+    """Why the overlay is off: the message and the head of the compiler log."""
+    box = layout.box()
+    box.alert = True
+    box.label(text="The overlay failed; Blender draws the hair. Fix, then switch the look on again:",
+              icon='ERROR')
+    for line in error.splitlines()[:max_lines]:
+        box.label(text=line[:120])
+
+
+def draw_attribute_maps(layout, look):
+    """The attribute mappings: name, driven parameter and From/To range each, with add and remove."""
+    box = layout.box()
+    row = box.row()
+    row.label(text="Attribute Mappings")
+    row.operator("hair_look.attribute_map", text="", icon='ADD')
+    for i, m in enumerate(look.attribute_maps):
+        row = box.row(align=True)
+        row.prop(m, "attribute", text="")
+        row.prop(m, "target", text="")
+        row.operator("hair_look.attribute_map", text="", icon='X').remove = i
+        row = box.row(align=True)
+        for name in ("from_min", "from_max", "to_min", "to_max"):
+            row.prop(m, name, text="")
+
+
 class HAIRLOOK_PT_panel(bpy.types.Panel):
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
@@ -20,12 +46,15 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
     def draw(self, context):
         look = context.object.hair_look
         layout = self.layout
+        if viewport.STATE.error is not None:
+            draw_error(layout, viewport.STATE.error)
         layout.use_property_split = True
         layout.active = look.enabled
         row = layout.row(align=True)
         row.menu("HAIRLOOK_MT_presets", text="Presets")
         row.operator("hair_look.export_cycles", text="", icon='EXPORT')
         row.operator("hair_look.import_cycles", text="", icon='IMPORT')
+        layout.row().prop(look, "solo", expand=True)
         col = layout.column(heading="Terms")
         col.prop(look, "use_single")
         col.prop(look, "use_multiple")
@@ -46,6 +75,7 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         col.prop(look, "absorption")
         col.prop(look, "ior")
         col.prop(look, "eccentricity")
+        draw_attribute_maps(layout, look)
         col = layout.column(align=True)
         col.prop(look, "glint")
         col.prop(look, "caustic_width")
@@ -67,6 +97,7 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
             col.prop(look, "studio_rotation")
             col.prop(look, "studio_strength")
         col.prop(look, "n_lights")
+        col.prop(look, "fit_target")
         col.prop(look, "light_cull")
         layout.operator("hair_look.refit")
         fitted = viewport.STATE.lights.get(context.object.name)

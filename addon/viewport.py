@@ -32,6 +32,8 @@ class LookdevState:
         self.light_reports = {}     # object name -> (lights kept, fitted, dropped power fraction)
         self.ubo_owner = None       # whose lighting the uniform buffer holds
         self.frame_seconds = None   # time of the last overlay draw
+        self.error = None           # why the last overlay draw failed (with the compiler log), for the panel
+        self.fallback = ()          # objects to hand back to Blender's drawing after a failure
 
     def renderer_get(self):
         if self.renderer is None:
@@ -51,20 +53,27 @@ STATE = LookdevState()
 
 
 def _fingerprint(obj, depsgraph):
+    """Positions, transform, the attribute mappings and the values of the attributes they read (painting
+    an attribute re-extracts)."""
     cv = obj.evaluated_get(depsgraph).data
     pos = np.empty(len(cv.points) * 3, np.float32)
     cv.position_data.foreach_get("vector", pos)
     h = hashlib.sha1(pos.tobytes())
     h.update(np.array(obj.matrix_world, np.float32).tobytes())
-    h.update(repr(sorted(a.name for a in cv.attributes)).encode())
+    mappings = extract.attribute_mappings(obj.hair_look)
+    h.update(repr((mappings, obj.hair_look.melanin_redness, sorted(a.name for a in cv.attributes))).encode())
+    for m in mappings:
+        found = extract.attribute_values(cv, m.attribute)
+        if found is not None:
+            h.update(found[0].tobytes())
     return h.hexdigest()
 
 
 def _environment_key(look, scene):
     if look.environment == 'FILE':
-        return ('FILE', look.environment_file, look.n_lights)
+        return ('FILE', look.environment_file, look.n_lights, look.fit_target)
     if look.environment == 'STUDIO':
-        return ('STUDIO', look.studio_light, look.studio_rotation, look.studio_strength, look.n_lights)
+        return ('STUDIO', look.studio_light, look.studio_rotation, look.studio_strength, look.n_lights, look.fit_target)
     world = scene.world
     tree = world.node_tree if world is not None else None
     nodes = tree.nodes if tree is not None else ()
@@ -75,7 +84,7 @@ def _environment_key(look, scene):
         elif node.bl_idname in ('ShaderNodeMapping', 'ShaderNodeBackground'):
             state.append(tuple(tuple(i.default_value) if hasattr(i.default_value, "__len__") else i.default_value
                                for i in node.inputs if hasattr(i, "default_value")))
-    return ('WORLD', world.name if world else None, tuple(state), look.n_lights)
+    return ('WORLD', world.name if world else None, tuple(state), look.n_lights, look.fit_target)
 
 
 def lights_for(obj, scene):
@@ -92,7 +101,7 @@ def lights_for(obj, scene):
                                                                         look.studio_strength)
     else:
         env, rotation, strength = extract.environment_from_world(scene.world)
-    lights, report = srbf.fit_srbf_cached(env, look.n_lights, user_cache())
+    lights, report = srbf.fit_srbf_to_error(env, look.fit_target, look.n_lights, user_cache())
     lights = lights.rotated(rotation).scaled(strength)
     STATE.lights[obj.name] = (key, lights, report)
     return lights, report
@@ -107,7 +116,7 @@ def sync_object(obj, scene, depsgraph):
         STATE.geometry[obj.name] = fp
     lights, _ = lights_for(obj, scene)
     look = obj.hair_look
-    lighting = (look.to_params(), id(lights), look.lobes(), look.use_multiple, look.use_shadows, look.light_cull)
+    lighting = (look.to_params(), id(lights), look.lobes(), look.multiple(), look.use_shadows, look.light_cull)
     renderer.shadow_settings = look.shadow_settings()
     renderer.ms_half_rate = look.ms_half_rate
     renderer.cull_fraction = look.light_cull
@@ -141,6 +150,35 @@ def draw_objects(scene, depsgraph, view, proj, width, height, scene_depth=None):
     STATE.frame_seconds = time.perf_counter() - t0
 
 
+def draw_safely(scene, depsgraph, view, proj, width, height, scene_depth=None):
+    """draw_objects; on a failure (a shader that does not compile, a bad environment, ...) the renderer is
+    dropped, the message and log go to the panel, and the hair is handed back to Blender's own drawing
+    (``apply_fallback``, run from a timer: a draw callback must not edit data).  Returns success."""
+    try:
+        draw_objects(scene, depsgraph, view, proj, width, height, scene_depth)
+    except Exception as e:                      # noqa: BLE001 - nothing may escape into Blender's draw loop
+        names = tuple(o.name for o in hair_objects(scene))
+        STATE.__init__()                        # frees the renderer and every GPU object it held
+        STATE.error = f"{type(e).__name__}: {e}"
+        STATE.fallback = names
+        print(f"hair_lookdev: the overlay is off for {', '.join(names)}: {STATE.error}")
+        if not bpy.app.timers.is_registered(apply_fallback):
+            bpy.app.timers.register(apply_fallback, first_interval=0.0)
+        return False
+    STATE.error = None
+    return True
+
+
+def apply_fallback():
+    """Switch the look off on the objects of a failed draw: Blender draws them again (timer callback)."""
+    for name in STATE.fallback:
+        obj = bpy.data.objects.get(name)
+        if obj is not None and obj.type == 'CURVES':
+            obj.hair_look.enabled = False
+    STATE.fallback = ()
+    return None
+
+
 def scene_depth_texture(framebuffer, width, height):
     """The bound framebuffer's depth as an R32F texture (for ``draw_objects``)."""
     import gpu
@@ -159,8 +197,8 @@ def _draw_callback():
     try:
         fb = gpu.state.active_framebuffer_get()
         depth = scene_depth_texture(fb, region.width, region.height)
-        draw_objects(context.scene, context.evaluated_depsgraph_get(), rv3d.view_matrix, rv3d.window_matrix,
-                     region.width, region.height, depth)
+        draw_safely(context.scene, context.evaluated_depsgraph_get(), rv3d.view_matrix, rv3d.window_matrix,
+                    region.width, region.height, depth)
     finally:
         gpu.state.depth_test_set(saved[0])
         gpu.state.depth_mask_set(saved[1])
@@ -188,4 +226,6 @@ def unregister():
         _handle = None
     if _on_load in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_on_load)
+    if bpy.app.timers.is_registered(apply_fallback):
+        bpy.app.timers.unregister(apply_fallback)
     STATE.__init__()                    # drops the renderer: its GPU objects are freed with it

@@ -71,18 +71,19 @@ def main(quick=False):
             err = float(np.sqrt(np.mean(np.square(ms_half[mask, :3] - ms_full[mask, :3]))) / np.mean(ms_full[mask, :3]))
             maps = half.opacity_maps()
             n_lights = len(lights.lam)
-            added = (t["+ MS"] - t["single"]) / (t["single"] - floor)
-            rows.append((strands, n_lights, floor, t["single"], t["+ shadows"], t["+ MS"], t_full, added,
+            added = (t["+ MS"] - t["single"]) / t["single"]
+            above = (t["+ MS"] - t["single"]) / (t["single"] - floor)
+            rows.append((strands, n_lights, floor, t["single"], t["+ shadows"], t["+ MS"], t_full, added, above,
                          build / n_lights, maps.memory_bytes / 2 ** 20, err))
             print(f"{strands} strands, {n_lights} lights: floor {floor * 1e3:.0f} ms, single {t['single'] * 1e3:.0f}, "
                   f"+shadows {t['+ shadows'] * 1e3:.0f}, +MS {t['+ MS'] * 1e3:.0f} (full-rate MS {t_full * 1e3:.0f}); "
-                  f"shadows + MS add {added:.2f} x the single-scattering time above the floor; maps "
+                  f"shadows + MS add {added:.2f} x the single-scattering time ({above:.2f} x above the floor); maps "
                   f"{build / n_lights * 1e3:.0f} ms/light, {maps.memory_bytes / 2 ** 20:.0f} MiB; half-rate MS "
                   f"rel. RMSE {err:.3f}", flush=True)
     header = ("strands", "lights", "floor ms", "single ms", "+ shadows ms", "+ MS ms", "+ MS full-rate ms",
-              "(shadows + MS) / (single - floor)", "map build ms / light", "map MiB", "half-rate MS rel. RMSE")
-    table = [(s, n, *(f"{x * 1e3:.0f}" for x in (f, a, b, c, d)), f"{e:.2f}", f"{g * 1e3:.0f}", f"{m:.0f}", f"{q:.3f}")
-             for s, n, f, a, b, c, d, e, g, m, q in rows]
+              "(shadows + MS) / single", "(shadows + MS) / (single - floor)", "map build ms / light", "map MiB", "half-rate MS rel. RMSE")
+    table = [(s, n, *(f"{x * 1e3:.0f}" for x in (f, a, b, c, d)), f"{e:.2f}", f"{e2:.2f}", f"{g * 1e3:.0f}", f"{m:.0f}",
+              f"{q:.3f}") for s, n, f, a, b, c, d, e, e2, g, m, q in rows]
     import gpu
     device = gpu.platform.renderer_get()
     common.save_text("ms.csv", "\n".join(",".join(map(str, r)) for r in [header] + table) + "\n")

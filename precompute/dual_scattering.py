@@ -28,6 +28,7 @@ N_SMALL = 1e-3             # below this expected count, the n -> 0 series of §7
 KAPPA_MIN = 1e-30          # a uniform lobe (kappa = 0) has an infinite width
 V_SKIP = 1e-3              # §5.5: no single scattering from a light with V_j below this
 WEIGHT_REL = 1e-3          # channels weighing less than this share of the largest skip the MS integrals
+MS_SKIP = 1e-3             # local or forward-scattered terms weighing less than this are not evaluated (0)
 SHARED_WINDOW = 4.0        # channels share quadrature nodes while their union is at most this x the widest
 
 
@@ -204,15 +205,19 @@ def backscatter_term(avg, theta_o, theta_j, lam_j, spread2):
 
 def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visibility, count, direct):
     """§7.6 multiple scattering of one unit SRBF, (..., 3): direct d_b B^d + (T'_f - V) d_f [G + pi d_b B^s],
-    with T'_f - V = (1 - V) T_f; ``direct`` is V, or 1 when shadows are off.  sigma_a (3,) or (..., 3)."""
+    with T'_f - V = (1 - V) T_f; ``direct`` is V, or 1 when shadows are off.  sigma_a (3,) or (..., 3).
+    A term whose weight (direct d_b max A_b, or (1 - V) d_f max T_f) is below MS_SKIP is 0: the shader
+    skips it, so a fully lit strand or dark hair costs no global term."""
     att = {t: lobe_attenuations(t, prm, tables, theta_j, sigma_a) for t in LOBES}
     avg = dual_averages(att, prm)
     t_f, sigma_f2 = forward_scattering(avg, count, prm.d_f)
-    local = backscatter_term(avg, theta_o, theta_j, lam_j, 0.0)
+    local = np.asarray(direct)[..., None] * prm.d_b * backscatter_term(avg, theta_o, theta_j, lam_j, 0.0)
     scattered = (global_term(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, sigma_f2, t_f)
                  + math.pi * prm.d_b * backscatter_term(avg, theta_o, theta_j, lam_j, sigma_f2))
-    v = np.asarray(visibility)[..., None]
-    return np.asarray(direct)[..., None] * prm.d_b * local + (1.0 - v) * t_f * prm.d_f * scattered
+    carried = (1.0 - np.asarray(visibility))[..., None] * prm.d_f * t_f
+    local_weight = np.asarray(direct) * prm.d_b * np.max(avg.A_b, axis=-1)
+    return (np.where(local_weight[..., None] > MS_SKIP, local, 0.0)
+            + np.where(np.max(carried, axis=-1, keepdims=True) > MS_SKIP, carried * scattered, 0.0))
 
 
 def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multiple=True, shadows=True):

@@ -692,6 +692,24 @@ def fit_srbf_cached(envmap, n_lights: int, cache=None, **settings):
     return lights, dataclasses.replace(report, seconds=time.perf_counter() - t0)
 
 
+FIT_LADDER = (8, 16, 32, 64)       # light counts tried, in order, by fit_srbf_to_error
+
+
+def fit_srbf_to_error(envmap, target: float, max_lights: int, cache=None, **settings):
+    """The smallest fit of FIT_LADDER (then ``max_lights``) whose relative L2 error is at most ``target``;
+    the ``max_lights`` fit when none reaches it, or when target is 0 (a fixed light count).  Each fit goes
+    through the cache; the report's seconds cover every fit tried.  -> (SRBFLights, FitReport)."""
+    if not (isinstance(target, (int, float)) and 0.0 <= target):
+        raise ValueError(f"target fit error {target!r} must be a number >= 0 (e.g. 0.2 for 20 %, 0: no target)")
+    t0 = time.perf_counter()
+    counts = [n for n in FIT_LADDER if n < max_lights and target > 0.0] + [max_lights]
+    for n in counts:
+        lights, report = fit_srbf_cached(envmap, n, cache, **settings)
+        if report.rel_l2 <= target:
+            break
+    return lights, dataclasses.replace(report, seconds=time.perf_counter() - t0)
+
+
 _REPORT_FLOATS = ("rel_l2", "log_rmse", "power_ratio", "seconds")
 
 

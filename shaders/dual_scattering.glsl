@@ -14,6 +14,7 @@
 #define V_SKIP 1.0e-3
 #define SHARED_WINDOW 4.0
 #define WEIGHT_REL 1.0e-3
+#define MS_SKIP 1.0e-3
 
 struct DualAverages {
   vec3 a_f;
@@ -328,17 +329,26 @@ vec3 backscatter_term(HairParams prm, DualAverages avg, float theta_o, float the
   return 2.0 * avg.A_b / PI * smooth_lobe_srbf(3, prm, avg.Delta_b, width, theta_o, 0.0, theta_j, 0.0, lam_j, avg.A_b);
 }
 
-/* §7.6: multiple scattering of one unit SRBF: direct d_b B^d + (1 - V) T_f d_f [G + pi d_b B^s] */
+/* §7.6: multiple scattering of one unit SRBF: direct d_b B^d + (1 - V) T_f d_f [G + pi d_b B^s]; a term whose
+ * weight (direct d_b A_b, or (1 - V) d_f T_f) is below MS_SKIP is not evaluated */
 vec3 dual_light(HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j, float lam_j,
                 float visibility, float count, float direct)
 {
   DualAverages avg = dual_averages(prm, theta_j);
   vec3 t_f, sigma_f2;
   forward_scattering(avg, count, prm.d_f, t_f, sigma_f2);
-  vec3 local = backscatter_term(prm, avg, theta_o, theta_j, lam_j, vec3(0.0));
-  vec3 scattered = global_term(prm, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_f2, t_f) +
-                   PI * prm.d_b * backscatter_term(prm, avg, theta_o, theta_j, lam_j, sigma_f2);
-  return direct * prm.d_b * local + (1.0 - visibility) * t_f * prm.d_f * scattered;
+  vec3 result = vec3(0.0);
+  float local_weight = direct * prm.d_b * max(max(avg.A_b.x, avg.A_b.y), avg.A_b.z);
+  if (local_weight > MS_SKIP) {
+    result += direct * prm.d_b * backscatter_term(prm, avg, theta_o, theta_j, lam_j, vec3(0.0));
+  }
+  float carried = (1.0 - visibility) * prm.d_f * max(max(t_f.x, t_f.y), t_f.z);
+  if (carried > MS_SKIP) {
+    vec3 scattered = global_term(prm, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_f2, t_f) +
+                     PI * prm.d_b * backscatter_term(prm, avg, theta_o, theta_j, lam_j, sigma_f2);
+    result += (1.0 - visibility) * t_f * prm.d_f * scattered;
+  }
+  return result;
 }
 
 /* §7.6, §5.5: per lobe the V_j-shadowed single scattering and the multiple scattering, summed over the

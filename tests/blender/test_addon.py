@@ -86,6 +86,21 @@ def test_melanin_sets_the_absorption(registered):
     assert look.to_params().sigma_a == pytest.approx(principled.melanin_absorption(0.3, 0.8), rel=1e-6)
 
 
+class OperatorProps:
+    """The properties a layout's operator() button returns; setting one must name a real property."""
+
+    def __init__(self, idname, log):
+        group, op = idname.split(".")
+        names = getattr(getattr(bpy.ops, group), op).get_rna_type().properties.keys()
+        object.__setattr__(self, "_names", set(names))
+        object.__setattr__(self, "_log", log)
+        object.__setattr__(self, "_idname", idname)
+
+    def __setattr__(self, name, value):
+        assert name in self._names, f"{self._idname} has no property {name!r}"
+        self._log.append(("set", self._idname, name, value))
+
+
 class FakeLayout:
     """Records what the panel draws; every prop() must name a real property of its data."""
 
@@ -111,17 +126,17 @@ class FakeLayout:
         group, op = idname.split(".")
         assert hasattr(getattr(bpy.ops, group), op), f"the panel shows a missing operator {idname!r}"
         self.log.append(("operator", idname))
+        return OperatorProps(idname, self.log)
+
+    def separator(self, **kwargs):
+        pass
 
     def label(self, text="", **kwargs):
         self.log.append(("label", text))
 
 
-@pytest.mark.parametrize("environment", ["WORLD", "STUDIO", "FILE"])
-def test_panel_draws_every_setting(registered, environment):
-    """Draw the panel into a recording layout: every property, menu and operator it names exists, and
-    the switches, densities and quality settings of this version are on it."""
-    obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
-    obj.hair_look.environment = environment
+def draw_panel(obj):
+    """What the look-dev panel draws (header and body) for ``obj``, as FakeLayout's log."""
     log = []
 
     class Panel:
@@ -131,10 +146,62 @@ def test_panel_draws_every_setting(registered, environment):
         object = obj
     ui.HAIRLOOK_PT_panel.draw_header(Panel(), Context())
     ui.HAIRLOOK_PT_panel.draw(Panel(), Context())
+    return log
+
+
+@pytest.mark.parametrize("environment", ["WORLD", "STUDIO", "FILE"])
+def test_panel_draws_every_setting(registered, environment):
+    """Draw the panel into a recording layout: every property, menu and operator it names exists, and
+    the switches, densities and quality settings of this version are on it."""
+    obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    obj.hair_look.environment = environment
+    log = draw_panel(obj)
     drawn = {name for kind, name in log if kind == "prop"}
     for name in ("enabled", "use_single", "use_multiple", "use_shadows", "density_front", "density_back",
                  "gain_MS", "ms_half_rate", "shadow_map_size", "light_cull", "melanin", "melanin_redness",
-                 "absorption", "n_lights"):
+                 "absorption", "n_lights", "fit_target", "solo"):
         assert name in drawn, name
     assert ("environment_file" in drawn) == (environment == "FILE")
     assert ("studio_light" in drawn) == ("studio_rotation" in drawn) == (environment == "STUDIO")
+
+
+def test_solo_shows_one_term_in_the_viewport_and_batch_keeps_all(registered):
+    look = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair")).hair_look
+    assert look.lobes() == ("R", "TT", "TRT") and look.multiple()
+    look.solo = 'TT'
+    assert look.lobes() == ("TT",) and not look.multiple() and look.gains() == (0.0, 1.0, 0.0, 0.0)
+    look.solo = 'MS'
+    assert look.lobes() == () and look.multiple() and look.gains() == (0.0, 0.0, 0.0, 1.0)
+    assert look.lobes(solo=False) == ("R", "TT", "TRT") and look.gains(solo=False) == (1.0, 1.0, 1.0, 1.0)
+    look.solo, look.lobe_TRT = 'TRT', False
+    assert look.lobes() == () and look.gains() == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_attribute_mappings_drive_strand_parameters(registered):
+    """A painted float drives melanin through its range mapping (Cycles' formula per strand), another the
+    width scale; a mapping of a missing attribute warns and changes nothing; the built-in names still work."""
+    import numpy as np
+    from hair_lookdev.addon import extract, groom
+    from hair_lookdev.precompute import principled
+    pos, offsets, radius = groom.straight_groom(4)
+    obj = groom.make_curves_object("Mapped", pos, offsets, radius, attributes={
+        "paint": ('CURVE', np.array([0.0, 5.0, 10.0, 20.0])), "ior": ('CURVE', np.full(4, 1.6))})
+    look = obj.hair_look
+    look.melanin_redness = 0.2
+    m = look.attribute_maps.add()
+    m.attribute, m.target, m.from_min, m.from_max, m.to_min, m.to_max = "paint", 'MELANIN', 0.0, 10.0, 0.1, 0.9
+    w = look.attribute_maps.add()
+    w.attribute, w.target, w.to_min, w.to_max = "paint", 'WIDTH', 1.0, 3.0
+    missing = look.attribute_maps.add()
+    missing.attribute, missing.target = "no_such_attribute", 'SHIFT'
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
+    assert any("no_such_attribute" in str(c.message) for c in caught)
+    first = np.asarray(offsets[:-1])
+    for strand, melanin in zip(first, (0.1, 0.5, 0.9, 0.9)):    # 0 -> 0.1, 5 -> 0.5, 10 and 20 (clamped) -> 0.9
+        np.testing.assert_allclose(geom.sigma[strand, :3], principled.melanin_absorption(melanin, 0.2), rtol=1e-5)
+    assert np.all(geom.sigma[:, 3] == 1.0)
+    np.testing.assert_allclose(geom.lobe[first, 1], (1.0, 3.0, 3.0, 3.0))   # width: 0 -> 1, >= 1 -> 3
+    np.testing.assert_allclose(geom.lobe[:, 0], 1.0)                      # the missing shift attribute: no change
+    np.testing.assert_allclose(geom.lobe[:, 2], 1.6, rtol=1e-6)           # built-in "ior" name, unmapped

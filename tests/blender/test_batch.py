@@ -79,3 +79,37 @@ def test_missing_blend_file(tmp_path, capsys):
 def test_help_exits_zero(capsys):
     assert cli.main(["render", "--help"]) == 0
     assert "--frames" in capsys.readouterr().out
+
+
+def test_an_interrupted_batch_leaves_complete_frames_and_resumes(blend_file, tmp_path, monkeypatch):
+    """Ctrl-C while frame 2's EXR is half written: frame 1 is complete, frame 2 is absent (no partial or
+    temporary file); --skip-existing then renders 2 and 3 and keeps 1."""
+    out = tmp_path / "frames"
+    real, calls = OpenEXR.File, []
+
+    class InterruptedOnSecondFrame:
+        def __init__(self, *args):
+            self.file = real(*args)
+
+        def __getattr__(self, name):                 # reads (the table cache) pass through
+            return getattr(self.file, name)
+
+        def write(self, path):
+            calls.append(path)
+            if len(calls) == 2:
+                with open(path, "wb") as f:
+                    f.write(b"v/1\x01 half a file")
+                raise KeyboardInterrupt
+            self.file.write(path)
+    monkeypatch.setattr(OpenEXR, "File", InterruptedOnSecondFrame)
+    with pytest.raises(KeyboardInterrupt):
+        run(blend_file, "--frames", "1-3", "--resolution", "32x32", "--output", str(out), "--lights", "6")
+    monkeypatch.setattr(OpenEXR, "File", real)
+    assert sorted(os.listdir(out)) == ["frame_0001.exr", "frame_0001.png"]
+    first = os.path.getmtime(out / "frame_0001.exr")
+    assert run(blend_file, "--frames", "1-3", "--resolution", "32x32", "--output", str(out), "--lights", "6",
+               "--skip-existing") == 0
+    assert sorted(os.listdir(out)) == [f"frame_000{i}.{e}" for i in (1, 2, 3) for e in ("exr", "png")]
+    assert os.path.getmtime(out / "frame_0001.exr") == first
+    for i in (1, 2, 3):
+        assert "beauty.RGBA" in OpenEXR.File(str(out / f"frame_000{i}.exr")).parts[0].channels

@@ -1,6 +1,7 @@
 """Presets (JSON round trip, bundled looks, rejection of bad files) and the Cycles export/import."""
 import json
 import math
+import os
 
 import bpy
 import numpy as np
@@ -140,10 +141,46 @@ def test_operators_run_from_a_script(hair, tmp_path):
         auburn = snapshot(hair.hair_look)
         assert bpy.ops.hair_look.preset_export(filepath=path) == {'FINISHED'}
         assert bpy.ops.hair_look.preset_apply(name="blond") == {'FINISHED'}
-        assert bpy.ops.hair_look.preset_import(filepath=path) == {'FINISHED'}
+        assert bpy.ops.hair_look.preset_apply(filepath=path) == {'FINISHED'}
         assert snapshot(hair.hair_look) == auburn
         assert bpy.ops.hair_look.export_cycles() == {'FINISHED'}
         hair.active_material_index = len(hair.data.materials) - 1
         assert bpy.ops.hair_look.import_cycles() == {'FINISHED'}
         with pytest.raises(RuntimeError):
             bpy.ops.hair_look.preset_apply(name="no-such-look")
+
+
+def test_preset_menu_adds_applies_and_removes_saved_looks(hair, tmp_path, monkeypatch):
+    """Blender's preset-menu workflow on JSON presets: + saves the look under a name, the menu lists it
+    beside the bundled looks, clicking applies it, - removes it; bundled looks cannot be removed."""
+    from hair_lookdev.addon import operators, paths
+    from test_addon import FakeLayout
+    monkeypatch.setattr(paths, "user_presets", lambda: str(tmp_path / "mine"))
+    bpy.context.view_layer.objects.active = hair
+    look = hair.hair_look
+    look.absorption, look.density_back = (0.4, 0.8, 1.6), 0.35
+    saved = snapshot(look)
+    with bpy.context.temp_override(object=hair):
+        assert bpy.ops.hair_look.preset_add(name="My Look!") == {'FINISHED'}
+        assert os.listdir(tmp_path / "mine") == ["My_Look.json"]
+        assert bpy.ops.hair_look.preset_apply(name="black") == {'FINISHED'}
+        assert snapshot(look) != saved
+        log = []
+
+        class Menu:
+            layout = FakeLayout(log)
+            path_menu = bpy.types.Menu.path_menu
+        operators.HAIRLOOK_MT_presets.draw(Menu(), bpy.context)
+        applied = [v for kind, *rest in log if kind == "set" for op, name, v in [rest] if name == "filepath"]
+        assert sorted(os.path.basename(p) for p in applied) == sorted(
+            [f + ".json" for f in presets.library()] + ["My_Look.json"])
+        removable = [v for kind, *rest in log if kind == "set" for op, name, v in [rest]
+                     if op == "hair_look.preset_add" and name == "name"]
+        assert "My Look" in removable and "black" not in removable
+        assert bpy.ops.hair_look.preset_apply(filepath=str(tmp_path / "mine" / "My_Look.json")) == {'FINISHED'}
+        assert snapshot(look) == saved
+        assert bpy.ops.hair_look.preset_apply(name="My_Look") == {'FINISHED'}
+        with pytest.raises(RuntimeError, match="cannot be removed"):
+            bpy.ops.hair_look.preset_add(name="black", remove_name=True)
+        assert bpy.ops.hair_look.preset_add(name="My_Look", remove_name=True) == {'FINISHED'}
+    assert os.listdir(tmp_path / "mine") == []

@@ -184,3 +184,20 @@ def test_an_attribute_of_the_wrong_type_is_ignored_with_a_warning(clean_scene):
         geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
     assert any("'ior'" in str(w.message) and issubclass(w.category, ExtractionWarning) for w in caught)
     np.testing.assert_array_equal(geom.lobe[:, 2], 0.0)        # the global IOR stays in force
+
+
+def test_ten_million_points_are_refused_before_anything_is_read(clean_scene):
+    """The GPU-memory estimate (two ribbon vertices per point, six indices per segment) is checked before
+    the groom is read: 10M points is a clear refusal naming the size, the budget and the fix."""
+    from hair_lookdev.addon.renderer import GEOMETRY_BUDGET, GeometryTooLarge, geometry_bytes
+    n_curves, points = 1_000_000, 10
+    cv = bpy.data.hair_curves.new("Huge")
+    cv.add_curves([points] * n_curves)
+    obj = bpy.data.objects.new("Huge", cv)
+    clean_scene.collection.objects.link(obj)
+    assert geometry_bytes(n_curves * points, n_curves) > GEOMETRY_BUDGET
+    with pytest.raises(GeometryTooLarge, match=r"10,000,000 points .* GiB budget .* fewer strands") as info:
+        extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
+    print(info.value)
+    small = groom.make_curves_object("Small", *vertical_strands([0.0], 0.01))
+    assert extract.hair_from_object(small, bpy.context.evaluated_depsgraph_get()).n_curves == 1

@@ -43,7 +43,7 @@ def view3d_space():
     raise RuntimeError("no 3D viewport in the factory screens")
 
 
-def draw(scene, with_overlay):
+def draw(scene, with_overlay, overlay=None):
     view = extract.look_at((0.0, -3.0, 0.0), (0.0, 0.0, 0.0))
     proj = extract.perspective(np.radians(25.0), 1.0, 0.5, 10.0)
     space, region = view3d_space()
@@ -55,7 +55,8 @@ def draw(scene, with_overlay):
         fb = gpu.state.active_framebuffer_get()
         if with_overlay:
             depth = viewport.scene_depth_texture(fb, SIZE, SIZE)
-            viewport.draw_objects(scene, bpy.context.evaluated_depsgraph_get(), view, proj, SIZE, SIZE, depth)
+            (overlay or viewport.draw_objects)(scene, bpy.context.evaluated_depsgraph_get(), view, proj, SIZE, SIZE,
+                                               depth)
         buf = fb.read_color(0, 0, SIZE, SIZE, 4, 0, 'FLOAT')
     buf.dimensions = SIZE * SIZE * 4
     off.free()
@@ -136,3 +137,49 @@ def test_studio_light_environment_matches_the_same_hdri_as_world(lookdev_scene):
     np.testing.assert_allclose(lights.amp, turned.amp, rtol=2e-2, atol=1e-3)
     with pytest.raises(ValueError, match="studio light"):
         extract.environment_from_studio_light("no-such-light.exr")
+
+
+def test_a_shader_that_fails_to_compile_hands_the_hair_back_to_blender(lookdev_scene, monkeypatch):
+    """A real GLSL compile failure: the draw returns, the panel shows Blender's log, the look switches off
+    (Blender's drawing restored) with no renderer left; with the shader fixed the look draws again."""
+    from hair_lookdev.addon import renderer as renderer_mod
+    from test_addon import draw_panel
+    scene, hair = lookdev_scene
+    hair.display_type = 'WIRE'
+    hair.hair_look.enabled = True
+    assert hair.display_type == 'BOUNDS'
+    real = renderer_mod.shader_source
+    monkeypatch.setattr(renderer_mod, "shader_source",
+                        lambda *names: real(*names) + ("\nvoid broken() { undefined_symbol_q(); }\n"
+                                                       if "shade_frag.glsl" in names else ""))
+    viewport.STATE.__init__()
+    ok = []
+    draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
+    assert ok == [False] and "undefined_symbol_q" in viewport.STATE.error
+    assert viewport.STATE.renderer is None and viewport.STATE.geometry == {}
+    log = draw_panel(hair)
+    assert any("undefined_symbol_q" in text for kind, text in log if kind == "label")
+    viewport.apply_fallback()                          # the timer's work (the bpy module runs no timers)
+    assert not hair.hair_look.enabled and hair.display_type == 'WIRE'
+    monkeypatch.setattr(renderer_mod, "shader_source", real)
+    hair.hair_look.enabled = True
+    ok.clear()
+    image = draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
+    assert ok == [True] and viewport.STATE.error is None and image[..., 3].max() > 0
+
+
+def test_painting_a_mapped_attribute_re_extracts_only_that_groom(lookdev_scene):
+    scene, hair = lookdev_scene
+    look = hair.hair_look
+    look.enabled = True
+    att = hair.data.attributes.new("paint", 'FLOAT', 'CURVE')
+    m = look.attribute_maps.add()
+    m.attribute, m.target = "paint", 'MELANIN'
+    draw(scene, True)
+    builds = viewport.STATE.renderer.counters.batch_builds
+    draw(scene, True)
+    assert viewport.STATE.renderer.counters.batch_builds == builds
+    att.data.foreach_set("value", np.linspace(0.0, 1.0, len(att.data)).astype(np.float32))
+    hair.data.update_tag()
+    draw(scene, True)
+    assert viewport.STATE.renderer.counters.batch_builds == builds + 1

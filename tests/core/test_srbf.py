@@ -299,3 +299,51 @@ def test_culling_drops_only_the_weakest_lights():
     assert len(lights.culled(0.0)[0].lam) == 20
     with pytest.raises(ValueError, match="cull fraction"):
         lights.culled(1.5)
+
+
+def test_fit_to_a_target_error_takes_the_fewest_lights(tmp_path):
+    """The smallest count of the ladder whose fit meets the target, the most when none does; 0 = fixed."""
+    env = EnvMap.from_file(support.hdri_path("courtyard")).downsample(64, 128)
+    errors = {n: srbf.fit_srbf_cached(env, n, cache=str(tmp_path), iterations=20)[1].rel_l2
+              for n in srbf.FIT_LADDER + (40,)}
+    target = 0.5 * (errors[16] + errors[32])                 # between the 16- and the 32-light fits
+    assert errors[16] > target >= errors[32]
+    lights, report = srbf.fit_srbf_to_error(env, target, 40, cache=str(tmp_path), iterations=20)
+    assert report.n_requested == 32 and report.rel_l2 <= target
+    _, report = srbf.fit_srbf_to_error(env, 1e-6, 40, cache=str(tmp_path), iterations=20)
+    assert report.n_requested == 40                          # unreachable: the most lights allowed
+    _, report = srbf.fit_srbf_to_error(env, 0.0, 12, cache=str(tmp_path), iterations=20)
+    assert report.n_requested == 12                          # no target: exactly the count asked for
+    with pytest.raises(ValueError, match="target fit error"):
+        srbf.fit_srbf_to_error(env, -0.1, 40)
+
+
+def test_full_cache_disk_costs_a_warning_and_leaves_no_partial_file(tmp_path, monkeypatch):
+    """ENOSPC while the fit cache is written: the fit is returned, a warning says why, no file is left."""
+    import errno
+    env = EnvMap.from_file(support.hdri_path("city")).downsample(32, 64)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(os, "replace", full)
+    with pytest.warns(RuntimeWarning, match="No space left"):
+        lights, report = srbf.fit_srbf_cached(env, 6, cache=str(tmp_path), iterations=10)
+    assert len(lights.lam) > 0 and not report.cache_hit
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("height", [
+    2048, pytest.param(8192, marks=pytest.mark.stress)])     # 4096 x 2048 by default; 16384 x 8192 with -m stress
+def test_huge_map_with_a_bright_sun_fits(height):
+    """A large map (16K with -m stress, about 1.6 GB as float32) with a sun of 100,000: the fit runs on
+    its area-correct downsampled grid, keeps the power and puts a light on the sun."""
+    env = np.full((height, 2 * height, 3), 0.5, np.float16)
+    sun = envmap.direction_to_uv(np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81]))
+    r, c = int((1.0 - sun[1]) * height), int(sun[0] * 2 * height)
+    env[r - 2:r + 2, c - 2:c + 2] = 65000.0                  # float16's largest finite values ...
+    env = EnvMap.from_array(env.astype(np.float32) * np.float32(100000.0 / 65000.0))   # ... scaled to 100,000
+    lights, report = srbf.fit_srbf(env, 12)
+    print(f"{2 * height}x{height}: {report.seconds:.1f} s, rel L2 {report.rel_l2:.3f}, power {report.power_ratio:.4f}")
+    assert np.all(np.isfinite(lights.amp)) and abs(report.power_ratio - 1.0) < 0.02
+    brightest = lights.axes[np.argmax(lights.amp.sum(-1))]
+    assert brightest @ (np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])) > 0.99
