@@ -98,7 +98,8 @@ def settings_of(obj):
     look = getattr(obj, "hair_look", None)
     if look is None:
         from ..precompute.params import HairParams
-        return HairParams(), ("R", "TT", "TRT"), (30, 0.0), (1.0, 1.0, 1.0, 1.0), (True, True, False, 0.0), ShadowSettings()
+        return (HairParams(), ("R", "TT", "TRT"), (30, 0.0), (1.0, 1.0, 1.0, 1.0), (True, True, False, 0.0),
+                ShadowSettings())
     return (look.to_params(), look.lobes(solo=False), (look.n_lights, look.fit_target), look.gains(solo=False),
             (look.multiple(solo=False), look.use_shadows, look.ms_half_rate, look.light_cull), look.shadow_settings())
 

@@ -210,8 +210,8 @@ def strand_parameters(curves, counts, mappings, redness):
         elif m.target == 'ABSORPTION':
             sigma = np.maximum(values, 0.0)
         else:
-            v = values[:, 0]
-            lobe[m.target] = np.where(v > 0.0, np.clip(v, *IOR_LIMITS), 0.0) if m.target == 'IOR' else v  # IOR 0: the look's
+            v = values[:, 0]                                  # an IOR of 0 keeps the look's IOR
+            lobe[m.target] = np.where(v > 0.0, np.clip(v, *IOR_LIMITS), 0.0) if m.target == 'IOR' else v
     if not lobe:
         return sigma, None
     n = int(counts.sum())

@@ -148,5 +148,5 @@ class HAIRLOOK_MT_presets(bpy.types.Menu):
         self.layout.operator("hair_look.preset_export", text="Export Preset...", icon='EXPORT')
 
 
-CLASSES = (HAIRLOOK_OT_refit, HAIRLOOK_OT_attribute_map, HAIRLOOK_OT_export_cycles, HAIRLOOK_OT_import_cycles, HAIRLOOK_OT_preset_apply,
-           HAIRLOOK_OT_preset_add, HAIRLOOK_OT_preset_export, HAIRLOOK_MT_presets)
+CLASSES = (HAIRLOOK_OT_refit, HAIRLOOK_OT_attribute_map, HAIRLOOK_OT_export_cycles, HAIRLOOK_OT_import_cycles,
+           HAIRLOOK_OT_preset_apply, HAIRLOOK_OT_preset_add, HAIRLOOK_OT_preset_export, HAIRLOOK_MT_presets)

@@ -121,7 +121,8 @@ def find(name, folder) -> str:
     """The path of the preset called ``name``: the artist's own first, then the bundled ones."""
     path = user_presets(folder).get(name) or library().get(name)
     if path is None:
-        raise PresetError(f"no preset named {name!r}; known: {', '.join(sorted({**library(), **user_presets(folder)}))}")
+        known = ", ".join(sorted({**library(), **user_presets(folder)}))
+        raise PresetError(f"no preset named {name!r}; known: {known}")
     return path
 
 

@@ -73,7 +73,8 @@ def _environment_key(look, scene):
     if look.environment == 'FILE':
         return ('FILE', look.environment_file, look.n_lights, look.fit_target)
     if look.environment == 'STUDIO':
-        return ('STUDIO', look.studio_light, look.studio_rotation, look.studio_strength, look.n_lights, look.fit_target)
+        return ('STUDIO', look.studio_light, look.studio_rotation, look.studio_strength, look.n_lights,
+                look.fit_target)
     world = scene.world
     tree = world.node_tree if world is not None else None
     nodes = tree.nodes if tree is not None else ()
