@@ -158,7 +158,12 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, lobe
         pos = (pos @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
         rad = rad * np.float32(abs(np.linalg.det(m[:3, :3])) ** (1.0 / 3.0))
     tan = curve_tangents(pos.astype(np.float64), new_offsets) if len(pos) else np.zeros((0, 3), np.float32)
-    rad = np.where(np.isfinite(rad) & (rad > 0), rad, DEFAULT_RADIUS).astype(np.float32)
+    bad_radius = ~(np.isfinite(rad) & (rad > 0))
+    if bad_radius.any():
+        warnings.warn(f"{int(bad_radius.sum())} of {len(rad)} points have a zero, negative or non-finite radius: "
+                      f"drawn with {DEFAULT_RADIUS * 1e6:.0f} micrometres (set the Curves' radius attribute)",
+                      ExtractionWarning, stacklevel=2)
+    rad = np.where(bad_radius, DEFAULT_RADIUS, rad).astype(np.float32)
     return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig, mods, new_offsets)
 
 

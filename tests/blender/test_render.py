@@ -201,3 +201,15 @@ def test_ten_million_points_are_refused_before_anything_is_read(clean_scene):
     print(info.value)
     small = groom.make_curves_object("Small", *vertical_strands([0.0], 0.01))
     assert extract.hair_from_object(small, bpy.context.evaluated_depsgraph_get()).n_curves == 1
+
+
+def test_zero_radius_is_drawn_at_hair_width_with_a_warning(clean_scene):
+    pos, offsets, radius = vertical_strands([0.0, 0.2], 0.01)
+    radius[:8] = 0.0
+    radius[9] = np.nan
+    obj = groom.make_curves_object("Bald", pos, offsets, radius)
+    with pytest.warns(ExtractionWarning, match="9 of 16 points have a zero, negative or non-finite radius"):
+        geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
+    bad = np.r_[0:8, 9]
+    assert geom.n_curves == 2 and np.all(geom.radius[bad] == np.float32(extract.DEFAULT_RADIUS))
+    assert np.all(np.delete(geom.radius, bad) == np.float32(0.01))

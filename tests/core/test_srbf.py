@@ -9,6 +9,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy import integrate, optimize
 from scipy.spatial.transform import Rotation
 
@@ -347,3 +348,19 @@ def test_huge_map_with_a_bright_sun_fits(height):
     assert np.all(np.isfinite(lights.amp)) and abs(report.power_ratio - 1.0) < 0.02
     brightest = lights.axes[np.argmax(lights.amp.sum(-1))]
     assert brightest @ (np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])) > 0.99
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(1, 3), st.integers(0, 2 ** 31 - 1), st.floats(0.0, 10.0), st.integers(1, 12))
+def test_prop_fit_of_any_positive_map(k, seed, floor, n):
+    """Property: any map of k random SGs over a constant floor fits to unit axes, amplitudes >= 0,
+    bandwidths in range, at most n lights, a finite error no worse than no light at all (NNLS may keep 0)
+    and the power kept within 5 %."""
+    rng = np.random.default_rng(seed)
+    truth = SRBFLights(_unit(rng.normal(size=(k, 3))), rng.uniform(0.05, 1.0, k), rng.uniform(0.1, 1e4, (k, 3)))
+    img = (truth.radiance(envmap.texel_directions(16, 32)) + floor).astype(np.float32)
+    lights, report = srbf.fit_srbf(img, n, iterations=15)
+    assert 1 <= len(lights) <= n and np.allclose(np.linalg.norm(lights.axes, axis=1), 1.0, atol=1e-5)
+    assert np.all(lights.amp >= 0) and np.all((lights.lam > 0) & (lights.lam <= 1.5))
+    assert np.isfinite(report.rel_l2) and report.rel_l2 <= 1.0 + 1e-6
+    assert report.power_ratio == pytest.approx(1.0, abs=0.05)
