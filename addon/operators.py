@@ -79,20 +79,27 @@ class HAIRLOOK_OT_import_cycles(_OnHairObject, bpy.types.Operator):
         cycles.import_material(obj.active_material, obj.hair_look)
 
 
-class HAIRLOOK_OT_preset_apply(_OnHairObject, bpy.types.Operator):
+class _PresetFile(_OnHairObject):
+    """A JSON preset file, chosen in the file browser when invoked from the UI."""
+    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
+    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {'RUNNING_MODAL'}
+
+
+class HAIRLOOK_OT_preset_apply(_PresetFile, bpy.types.Operator):
     """Apply a look preset: a saved or bundled one by name, a JSON file, or one chosen in the file browser"""
     bl_idname = "hair_look.preset_apply"
     bl_label = "Apply Preset"
     bl_options = {'REGISTER', 'UNDO'}
     name: bpy.props.StringProperty(name="Name", description="A saved or bundled preset's name")
-    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
-    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
 
     def invoke(self, context, event):
-        if self.name or self.filepath:
+        if self.name or self.filepath:                  # a menu entry or a script: no browser
             return self.execute(context)
-        context.window_manager.fileselect_add(self)
-        return {'RUNNING_MODAL'}
+        return super().invoke(context, event)
 
     def run(self, context, obj):
         path = self.filepath or presets.find(self.name, paths.user_presets())
@@ -116,16 +123,10 @@ class HAIRLOOK_OT_preset_add(_OnHairObject, bpy.types.Operator):
             self.report({'INFO'}, f"preset {self.name!r} saved to {path}")
 
 
-class HAIRLOOK_OT_preset_export(_OnHairObject, bpy.types.Operator):
+class HAIRLOOK_OT_preset_export(_PresetFile, bpy.types.Operator):
     """Save the look settings as a JSON preset file"""
     bl_idname = "hair_look.preset_export"
     bl_label = "Export Preset"
-    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
-    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {'RUNNING_MODAL'}
 
     def run(self, context, obj):
         presets.save(obj.hair_look, self.filepath, obj.name)

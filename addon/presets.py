@@ -136,7 +136,8 @@ def add(look, name, folder) -> str:
 
 def remove(name, folder) -> None:
     """Delete the artist's preset ``name``; the bundled looks cannot be removed."""
-    path = user_presets(folder).get(name) or user_presets(folder).get(file_name(name))
+    saved = user_presets(folder)
+    path = saved.get(name) or saved.get(file_name(name))
     if path is None:
         raise PresetError(f"{name!r} is bundled with the add-on and cannot be removed" if name in library()
                           else f"no saved preset named {name!r}")

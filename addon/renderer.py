@@ -23,7 +23,9 @@ from .opacity_maps import Bounds, OpacityMaps, OpacityPasses, ShadowSettings
 from .paths import user_cache
 
 MAX_LIGHTS = 128
-VERTEX_FLOATS = 19                  # a_pos, a_tan, a_nrm, a_side, a_radius, a_sigma, a_lobe
+VERTEX_ATTRIBUTES = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1), ("a_sigma", 4),
+                     ("a_lobe", 4))    # the ribbon vertex format (float32 components)
+VERTEX_FLOATS = sum(n for _, n in VERTEX_ATTRIBUTES)
 GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 6M points)
 
 
@@ -287,8 +289,7 @@ class HairRenderer:
         gpu = self._gpu
         n = len(geom.positions)
         fmt = gpu.types.GPUVertFormat()
-        for name, length in (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1),
-                             ("a_sigma", 4), ("a_lobe", 4)):
+        for name, length in VERTEX_ATTRIBUTES:
             fmt.attr_add(id=name, comp_type='F32', len=length, fetch_mode='FLOAT')
         vbo = gpu.types.GPUVertBuf(fmt, 2 * n)
 
