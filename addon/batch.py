@@ -98,10 +98,11 @@ def settings_of(obj):
     look = getattr(obj, "hair_look", None)
     if look is None:
         from ..precompute.params import HairParams
-        return (HairParams(), ("R", "TT", "TRT"), (30, 0.0), (1.0, 1.0, 1.0, 1.0), (True, True, False, 0.0),
+        return (HairParams(), ("R", "TT", "TRT"), (30, 0.0), (1.0, 1.0, 1.0, 1.0), (True, True, False, 0.0, 8),
                 ShadowSettings())
     return (look.to_params(), look.lobes(solo=False), (look.n_lights, look.fit_target), look.gains(solo=False),
-            (look.multiple(solo=False), look.use_shadows, look.ms_half_rate, look.light_cull), look.shadow_settings())
+            (look.multiple(solo=False), look.use_shadows, look.ms_half_rate, look.light_cull, look.segment_cap()),
+            look.shadow_settings())
 
 
 def environment(scene, env_path):
@@ -147,7 +148,7 @@ def render_frames(scene, args, log=print) -> list:
         total = None
         for obj in scene_hair(scene):
             prm, lobes, fit, gains, switches, renderer.shadow_settings = settings_of(obj)
-            multiple, shadows, renderer.ms_half_rate, renderer.cull_fraction = switches
+            multiple, shadows, renderer.ms_half_rate, renderer.cull_fraction, renderer.segment_cap = switches
             n = (args.lights, 0.0) if args.lights else fit           # (light count or the most, target error)
             if n not in fitted:
                 lights, _ = srbf.fit_srbf_to_error(env, n[1], n[0], user_cache())

@@ -14,6 +14,9 @@ from ..precompute import principled
 from ..precompute.params import DEG, HairParams
 
 _DEFAULT = HairParams()
+QUALITY_SEGMENTS = (("FULL", 8, " (the reference rule)"),           # (key, segment cap, measured cost note)
+                    ("MEDIUM", 4, ": about 5 % less shading time; up to 7 % error under wide lights"),
+                    ("DRAFT", 2, ": about 35 % less shading time; up to 18 % error (TRT) under wide lights"))
 
 
 def _redraw(self, context):
@@ -142,6 +145,12 @@ class HairLookSettings(bpy.types.PropertyGroup):
         name="Half-Rate MS", default=True, update=_redraw,
         description="Evaluate multiple scattering once per 2x2 pixels and upsample: about 2.5x cheaper, "
                     "about 10 % RMSE on the MS layer at 512 px (bench/results/ms.md)")
+    quality: bpy.props.EnumProperty(
+        name="Quality", default='FULL', update=_redraw,
+        items=[(key, key.title(), f"At most {n} quadrature segments per lobe and light in single scattering"
+                + note) for key, n, note in QUALITY_SEGMENTS],
+        description="Quadrature nodes of the closed form's longitudinal integral (single scattering); "
+                    "multiple scattering keeps its full rule")
     light_cull: bpy.props.FloatProperty(
         name="Light Culling", default=0.01, min=0.0, max=0.5, soft_max=0.1, subtype='FACTOR', update=_redraw,
         description="Drop the weakest SRBF lights holding this share of the environment's power (the "
@@ -189,6 +198,10 @@ class HairLookSettings(bpy.types.PropertyGroup):
         lobes = self.lobes(solo)
         return tuple(float(getattr(self, "gain_" + t)) * (t in lobes) for t in ("R", "TT", "TRT")) + (
             float(self.gain_MS) * self.multiple(solo),)
+
+    def segment_cap(self):
+        """The renderer's single-scattering segment cap for the quality setting."""
+        return next(n for key, n, _ in QUALITY_SEGMENTS if key == self.quality)
 
     def shadow_settings(self):
         from .opacity_maps import ShadowSettings

@@ -37,7 +37,8 @@ def geometry_bytes(n_points, n_curves):
 class GeometryTooLarge(ValueError):
     """A groom whose buffers would exceed the geometry budget; checked before anything is read or uploaded."""
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
-MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT = 8, 16, 32, 64   # SHADE_FLAGS of a shading variant
+MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT, DIRECTIONAL_BIT = 8, 16, 32, 64, 128   # SHADE_FLAGS bits
+SEGMENT_CAP_BITS = {8: 0, 4: 256, 2: 512}       # the quality setting: most single-scattering segments
 OUTPUTS = LOBES + ("MS",)
 GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_position", "gb_coverage")
 OPACITY = ("om_depth", "om_tau", "om_count")
@@ -86,18 +87,20 @@ class Counters:
     frames: int = 0
 
 
-def pack_uniforms(prm, lights) -> np.ndarray:
-    """The std140 HairUBO as float32 (the light count stored bit-exact in the counts row)."""
+def pack_uniforms(prm, lights, chunk=0) -> np.ndarray:
+    """The std140 HairUBO as float32 for at most MAX_LIGHTS lights, the light count and the chunk index
+    (0: the first pass over the G-buffer, which writes alpha; later ones add colour) bit-exact in the
+    counts row."""
     n = len(lights.lam)
     if n > MAX_LIGHTS:
-        raise ValueError(f"{n} SRBF lights exceed the shader's {MAX_LIGHTS}: fit fewer lights")
+        raise ValueError(f"{n} lights exceed one uniform buffer's {MAX_LIGHTS}: pass them in chunks")
     u = np.zeros(UBO_FLOATS, np.float32)
     u[0:4] = (prm.alpha_R, prm.alpha_TT, prm.alpha_TRT, prm.s_M)
     u[4:8] = (prm.beta_R, prm.beta_TT, prm.beta_TRT, prm.eta)
     u[8:11] = np.asarray(prm.sigma_a, np.float32).reshape(3)
     u[12:16] = (prm.ecc, prm.k_G, prm.w_c, prm.d_eta_star)
     u[16:20] = (prm.dh_M, prm.d_f, prm.d_b, 0.0)
-    u[20:24].view(np.int32)[:] = (n, 0, 0, 0)
+    u[20:24].view(np.int32)[:] = (n, chunk, 0, 0)
     base = 24
     axis_lam = u[base:base + 4 * MAX_LIGHTS].reshape(MAX_LIGHTS, 4)
     axis_lam[:n, :3] = lights.axes
@@ -105,6 +108,11 @@ def pack_uniforms(prm, lights) -> np.ndarray:
     amp = u[base + 4 * MAX_LIGHTS:].reshape(MAX_LIGHTS, 4)
     amp[:n, :3] = lights.amp
     return u
+
+
+def segment_cap(flags) -> int:
+    """The single-scattering segment cap a variant's SHADE_FLAGS carry."""
+    return next((cap for cap, bit in SEGMENT_CAP_BITS.items() if bit and flags & bit), 8)
 
 
 def _glsl_float(x: float) -> str:
@@ -143,7 +151,8 @@ def beauty(images, gains=(1.0, 1.0, 1.0, 1.0)):
 class HairRenderer:
     """Offscreen deferred hair renderer (background or viewport GPU context)."""
 
-    def __init__(self, tabs=None, shadow_settings=ShadowSettings(), ms_half_rate=True, cull_fraction=0.0):
+    def __init__(self, tabs=None, shadow_settings=ShadowSettings(), ms_half_rate=True, cull_fraction=0.0,
+                 segment_cap=8):
         ensure_gpu_context()
         import gpu
         needed = len(tables_mod.LAYOUT) + len(GBUFFER) + len(OPACITY) + 1
@@ -170,14 +179,15 @@ class HairRenderer:
         self._variant("shade_frag.glsl", sum(LOBE_BITS.values()) | SHADOWS_BIT | MAPS_BIT | UPSAMPLE_BIT)
         self.ms_half_rate = ms_half_rate
         self.cull_fraction = cull_fraction
+        self.segment_cap = segment_cap  # quality: most quadrature segments of R, TT, TRT (8, 4 or 2)
         self.light_report = None
         self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
         self._no_maps = {name: gpu.types.GPUTexture((1, 1), format='R32F' if name == "om_depth" else 'RGBA32F')
                          for name in OPACITY}
         self._no_shadow_ubo = gpu.types.GPUUniformBuf(np.zeros(4 * (4 + 3 * MAX_LIGHTS), np.float32))
         self.counters.table_uploads += 1
-        self._ubo = None
-        self._lighting = None           # (params, lights, lobes, multiple, shadows) of the uniform buffer
+        self._ubos = []                 # one HairUBO per MAX_LIGHTS lights
+        self._lighting = None           # (params, lights, lobes, multiple, shadows, directional) of the buffers
         self._batches = {}
         self._bounds = {}
         self._versions = {}
@@ -263,24 +273,40 @@ class HairRenderer:
         return self._compile(name, info, outputs, "fullscreen_vert.glsl",
                              ("gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl",
                               "opacity.glsl", "dual_scattering.glsl", "gbuffer_read.glsl", main),
-                             table_axis_defines() + f"#define SHADE_FLAGS {int(flags)}\n")
+                             table_axis_defines() + f"#define SHADE_FLAGS {int(flags)}\n"
+                             f"#define SEGMENT_CAP {segment_cap(flags)}\n")
 
     # ---------------------------------------------------------------- state updates
 
     def set_lighting(self, prm, lights, lobes=LOBES, multiple=True, shadows=True) -> None:
-        """Hair parameters, SRBF lights and the single-scattering lobes / multiple scattering / shadow
-        switches: one uniform-buffer update, nothing else (opacity maps follow at the next render, and only
-        when the lights' axes or bandwidths changed).  The weakest lights holding ``cull_fraction`` of the
-        power are dropped first; ``light_report`` = (kept, given, dropped power fraction)."""
+        """Hair parameters, SRBF lights (or directional ones, lam = 0) and the single-scattering lobes /
+        multiple scattering / shadow switches: one uniform-buffer update per MAX_LIGHTS lights, nothing
+        else (opacity maps follow at the next render, and only when the lights' axes or bandwidths
+        changed).  More than MAX_LIGHTS lights shade in several passes over one G-buffer, single
+        scattering only.  The weakest lights holding ``cull_fraction`` of the power are dropped first and
+        near-duplicates merged (SRBFLights.merged); ``light_report`` = (kept, given, dropped power
+        fraction, merged count)."""
         prm.validate()
+        directional = np.asarray(lights.lam) == 0.0
+        if directional.any() and not directional.all():
+            raise ValueError("a light set is either directional (every lam = 0) or SRBF (every lam > 0)")
+        directional = bool(directional.any())
         kept, dropped = lights.culled(self.cull_fraction)
-        self.light_report = (len(kept.lam), len(lights.lam), dropped)
-        self._lighting = (prm, kept, tuple(lobes), bool(multiple), bool(shadows))
-        data = pack_uniforms(prm, kept)
-        if self._ubo is None:
-            self._ubo = self._gpu.types.GPUUniformBuf(data)
-        else:
-            self._ubo.update(data)
+        kept, merged = kept.merged()
+        if (multiple or shadows) and (len(kept) > MAX_LIGHTS or directional):
+            raise ValueError(f"multiple scattering and shadows take at most {MAX_LIGHTS} SRBF lights, got "
+                             f"{len(kept)} {'directional' if directional else 'SRBF'} lights: fit fewer "
+                             f"SRBF lights or switch both off")
+        self.light_report = (len(kept), len(lights.lam), dropped, merged)
+        self._lighting = (prm, kept, tuple(lobes), bool(multiple), bool(shadows), directional)
+        chunks = [pack_uniforms(prm, kept[k:k + MAX_LIGHTS], k // MAX_LIGHTS)
+                  for k in range(0, max(len(kept), 1), MAX_LIGHTS)]
+        for k, data in enumerate(chunks):
+            if k < len(self._ubos):
+                self._ubos[k].update(data)
+            else:
+                self._ubos.append(self._gpu.types.GPUUniformBuf(data))
+        del self._ubos[len(chunks):]
         self.counters.uniform_updates += 1
 
     def set_geometry(self, geom: HairGeometry, key=None) -> None:
@@ -355,10 +381,10 @@ class HairRenderer:
             self._targets[k] = (fb, colours, depth_tex)
         return self._targets[k]
 
-    def _bind_shading(self, shader, gbuffer, maps):
+    def _bind_shading(self, shader, gbuffer, maps, chunk=0):
         """Uniform buffers, tables, G-buffer and opacity maps (or stand-ins) of a shading pass."""
         shader.bind()
-        shader.uniform_block("hair", self._ubo)
+        shader.uniform_block("hair", self._ubos[chunk])
         for name, tex in self._textures.items():
             shader.uniform_sampler("tex_" + name, tex)
         for name, tex in zip(GBUFFER, gbuffer):
@@ -373,14 +399,18 @@ class HairRenderer:
     def _shade(self, gbuffer, width, height, maps=None):
         """Full-screen closed-form passes over G-buffer textures -> (framebuffer, R/TT/TRT/MS textures).
         With ``ms_half_rate`` multiple scattering runs first on 2x2 blocks and is upsampled."""
-        if self._ubo is None:
+        if not self._ubos:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
         gpu.state.depth_test_set('NONE')
         gpu.state.blend_set('NONE')
-        _, _, lobes, multiple, shadows = self._lighting
-        common = (SHADOWS_BIT if shadows else 0) | (MAPS_BIT if maps is not None else 0)
-        flags = sum(LOBE_BITS[t] for t in lobes) | common | (MULTIPLE_BIT if multiple else 0)
+        _, _, lobes, multiple, shadows, directional = self._lighting
+        if self.segment_cap not in SEGMENT_CAP_BITS:
+            raise ValueError(f"segment cap {self.segment_cap!r} must be one of 8, 4, 2 (the quality setting)")
+        common = ((SHADOWS_BIT if shadows else 0) | (MAPS_BIT if maps is not None else 0) |
+                  (DIRECTIONAL_BIT if directional else 0))
+        flags = (sum(LOBE_BITS[t] for t in lobes) | common | (MULTIPLE_BIT if multiple else 0) |
+                 SEGMENT_CAP_BITS[self.segment_cap])
         ms_half = None
         if multiple and self.ms_half_rate:
             hw, hh = (width + 1) // 2, (height + 1) // 2
@@ -397,10 +427,13 @@ class HairRenderer:
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
             shader = self._variant("shade_frag.glsl", flags)
-            self._bind_shading(shader, gbuffer, maps)
-            if ms_half is not None:
-                shader.uniform_sampler("u_ms_half", ms_half)
-            self._fullscreen.draw(shader)
+            for chunk in range(len(self._ubos)):          # later chunks add their lights' colour
+                gpu.state.blend_set('ADDITIVE_PREMULT' if chunk else 'NONE')
+                self._bind_shading(shader, gbuffer, maps, chunk)
+                if ms_half is not None:
+                    shader.uniform_sampler("u_ms_half", ms_half)
+                self._fullscreen.draw(shader)
+            gpu.state.blend_set('NONE')
         self.counters.frames += 1
         return fb, colours
 
@@ -465,7 +498,7 @@ class HairRenderer:
                 self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor)
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
-        multiple, shadows = self._lighting[3:] if self._lighting is not None else (False, False)
+        multiple, shadows = self._lighting[3:5] if self._lighting is not None else (False, False)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
         return self._shade(tuple(gbuffer) + (coverage,), width, height, maps)
 

@@ -99,6 +99,7 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         col.prop(look, "n_lights")
         col.prop(look, "fit_target")
         col.prop(look, "light_cull")
+        col.prop(look, "quality")
         layout.operator("hair_look.refit")
         fitted = viewport.STATE.lights.get(context.object.name)
         if fitted is not None:
@@ -108,7 +109,8 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
             box.label(text=f"fit {'cache hit' if report.cache_hit else 'computed'} in {report.seconds:.2f} s")
             culled = viewport.STATE.light_reports.get(context.object.name)
             if culled is not None:
-                box.label(text=f"{culled[0]} of {culled[1]} lights drawn ({culled[2] * 100:.1f} % of the power culled)")
+                box.label(text=f"{culled[0]} of {culled[1]} lights drawn ({culled[2] * 100:.1f} % of the power "
+                               f"culled, {culled[3]} merged)")
         if viewport.STATE.frame_seconds is not None:
             layout.label(text=f"last frame {viewport.STATE.frame_seconds * 1e3:.0f} ms")
 

@@ -29,7 +29,7 @@ class LookdevState:
         self.geometry = {}          # object name -> fingerprint
         self.lights = {}            # object name -> (environment key, SRBFLights, FitReport)
         self.lighting = {}          # object name -> (params, lights key, lobes, switches, culling) uploaded
-        self.light_reports = {}     # object name -> (lights kept, fitted, dropped power fraction)
+        self.light_reports = {}     # object name -> (lights kept, fitted, dropped power fraction, merged)
         self.ubo_owner = None       # whose lighting the uniform buffer holds
         self.frame_seconds = None   # time of the last overlay draw
         self.error = None           # why the last overlay draw failed (with the compiler log), for the panel
@@ -121,6 +121,7 @@ def sync_object(obj, scene, depsgraph):
     renderer.shadow_settings = look.shadow_settings()
     renderer.ms_half_rate = look.ms_half_rate
     renderer.cull_fraction = look.light_cull
+    renderer.segment_cap = look.segment_cap()
     if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
         renderer.set_lighting(lighting[0], lights, lighting[2], lighting[3], lighting[4])
         STATE.lighting[obj.name] = lighting

@@ -23,6 +23,7 @@ COS_MIN = 1e-3                  # §10.2
 RATIO_MAX = 4.0                 # §10.2: cos^2(theta_i)/cos^2(theta_d) <= 4
 EXP_MAX = 80.0                  # exponent clamp: nodes of culled lobes stay finite
 MAX_SEGMENTS = 8                # §5.4 step 2: n in {2, 4, 8}; all three share the 9 nodes of n = 8
+KAPPA_POINT = 1.0e6             # azimuthal sharpness standing in for a directional light (lam' = 1.4 mrad)
 
 
 def hair_frame(w, u, v):
@@ -54,12 +55,13 @@ def srbf_theta_correction(x, theta_j, lam_j, wide):
     return np.exp(np.minimum(np.where(wide, circ, circ + np.square(d) / (lam_j * lam_j)), EXP_MAX))
 
 
-def quadrature_window(mu3, lam3):
-    """§5.4 step 2: [x_a, x_b] = mu3 -+ 3 lam3 clipped to [-pi/2, pi/2], and the segment count."""
+def quadrature_window(mu3, lam3, cap=MAX_SEGMENTS):
+    """§5.4 step 2: [x_a, x_b] = mu3 -+ 3 lam3 clipped to [-pi/2, pi/2], and the segment count (at most
+    ``cap``: the quality setting, 2, 4 or 8)."""
     lo, hi = mu3 - 3.0 * lam3, mu3 + 3.0 * lam3
     xa, xb = np.maximum(lo, -0.5 * math.pi), np.minimum(hi, 0.5 * math.pi)
     clipped = (lo < -0.5 * math.pi) | (hi > 0.5 * math.pi)
-    n = np.where(lam3 < 0.05, 2, np.where((lam3 >= 0.3) | clipped, 8, 4))
+    n = np.minimum(np.where(lam3 < 0.05, 2, np.where((lam3 >= 0.3) | clipped, 8, 4)), cap)
     return xa, xb, n
 
 
@@ -165,17 +167,21 @@ def r_inner(prm, tables, theta_d, phi_o, phi_j, kappa_p):
     return n_r[..., None]
 
 
+def lobe_inner(lobe, prm, tables, theta_d, phi_o, phi_j, kappa_p, sigma_a, eta_s):
+    """§5.3: the lobe's azimuthal factor N_t against the SRBF's circular Gaussian of sharpness kappa_p."""
+    if lobe == "R":
+        return r_inner(prm, tables, theta_d, phi_o, phi_j, kappa_p)
+    if lobe == "TT":
+        return tt_inner(prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p)
+    return trt_inner(prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p, eta_s)
+
+
 def lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, sigma_a, eta_s):
     """§5.4 step 3: f_t(x) = N_t(x) cos^2 x / cos^2 theta_d at the nodes x (..., K), RGB last."""
     theta_d = 0.5 * (theta_o[..., None] - x)
     kappa_p = srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
-    po, pj = phi_o[..., None], phi_j[..., None]
-    if lobe == "R":
-        inner = r_inner(prm, tables, theta_d, po, pj, kappa_p)
-    elif lobe == "TT":
-        inner = tt_inner(prm, tables, theta_d, sigma_a, po, pj, kappa_p)
-    else:
-        inner = trt_inner(prm, tables, theta_d, sigma_a, po, pj, kappa_p, eta_s[..., None])
+    inner = lobe_inner(lobe, prm, tables, theta_d, phi_o[..., None], phi_j[..., None], kappa_p, sigma_a,
+                       eta_s[..., None])
     ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), COS_MIN)), RATIO_MAX)
     return inner * ratio[..., None]
 
@@ -198,11 +204,11 @@ def segment_quadrature(x, n, f, mu3, lam3):
     return out
 
 
-def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a):
-    """§5.4 step 5: S_{j,t} (..., 3) of one lobe under one unit-amplitude SRBF."""
+def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, cap=MAX_SEGMENTS):
+    """§5.4 step 5: S_{j,t} (..., 3) of one lobe under one unit-amplitude SRBF, at most ``cap`` segments."""
     alpha, beta = prm.lobe(lobe)
     log_b, mu3, lam3, wide = longitudinal_product(alpha, beta, theta_o, theta_j, lam_j)
-    xa, xb, n = quadrature_window(mu3, lam3)
+    xa, xb, n = quadrature_window(mu3, lam3, cap)
     x = quadrature_nodes(xa, xb)
     eta_s = marschner.eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o))
     f = lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, sigma_a, eta_s)
@@ -213,8 +219,26 @@ def shade_lobe_srbf(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, si
     return np.where(live[..., None], prm.s_M * np.exp(log_b)[..., None] / (SQRT_2PI * beta) * integral, 0.0)
 
 
-def shade(prm, tables, lights, u, v, wo, lobes=LOBES):
-    """§5.1: L_ss per lobe, {lobe: (..., 3)}, summed over the SRBF lights (axes, lam, amp) with V_j = 1."""
+def shade_lobe_directional(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, sigma_a):
+    """§5.1 with G_j -> δ: S_t(ω_j, ω_o) cos θ_j = s_M M_t N_t cos θ_j / cos² θ_d (..., 3) of one unit-power
+    directional light, N_t the fitted lobes at a point (§5.3 against a circular Gaussian of sharpness
+    KAPPA_POINT, over its integral)."""
+    alpha, beta = prm.lobe(lobe)
+    m = prm.s_M * np.exp(-np.square(theta_j - (2.0 * alpha - theta_o)) / (8.0 * beta * beta)) / (SQRT_2PI * beta)
+    x = theta_j[..., None]
+    theta_d = 0.5 * (theta_o[..., None] - x)
+    kappa_p = np.full_like(x, KAPPA_POINT)
+    eta_s = marschner.eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o))
+    inner = lobe_inner(lobe, prm, tables, theta_d, phi_o[..., None], phi_j[..., None], kappa_p, sigma_a,
+                       eta_s[..., None])[..., 0, :] / circ_integral_kappa(kappa_p)
+    cd = np.maximum(np.cos(theta_d[..., 0]), COS_MIN)
+    return (m * np.cos(theta_j) / (cd * cd))[..., None] * inner
+
+
+def shade(prm, tables, lights, u, v, wo, lobes=LOBES, cap=MAX_SEGMENTS):
+    """§5.1: L_ss per lobe, {lobe: (..., 3)}, summed over the SRBF lights (axes, lam, amp) with V_j = 1 and
+    at most ``cap`` quadrature segments; a light with lam = 0 is directional and amp its power
+    (precompute/directional.py)."""
     dtype = np.result_type(u, v, wo)
     theta_o, phi_o = hair_frame(wo, u, v)
     sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
@@ -227,5 +251,7 @@ def shade(prm, tables, lights, u, v, wo, lobes=LOBES):
             continue                                        # §5.5: c_j = 0
         theta_j, phi_j = hair_frame(np.broadcast_to(axis, wo.shape), u, v)
         for t in lobes:
-            out[t] += amp * shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_a)
+            out[t] += amp * (shade_lobe_directional(t, prm, tables, theta_o, phi_o, theta_j, phi_j, sigma_a)
+                             if lam == 0.0 else
+                             shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_a, cap))
     return out

@@ -220,11 +220,13 @@ def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visi
             + np.where(np.max(carried, axis=-1, keepdims=True) > MS_SKIP, carried * scattered, 0.0))
 
 
-def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multiple=True, shadows=True):
+def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multiple=True, shadows=True,
+          cap=cf.MAX_SEGMENTS):
     """§7.6: {lobe: V_j-shadowed single scattering, 'MS': multiple scattering} (..., 3) summed over the
     lights; visibility and count (..., N) per point and light come from the opacity maps.  shadows=False
     sets V_j = 1 in the direct terms (single scattering and B^d) only; a light with V_j < V_SKIP adds no
-    single scattering (§5.5)."""
+    single scattering (§5.5).  ``cap`` limits the single-scattering quadrature segments (the quality
+    setting); multiple scattering keeps its full rule."""
     dtype = np.result_type(u, v, wo)
     theta_o, phi_o = cf.hair_frame(wo, u, v)
     sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
@@ -241,7 +243,7 @@ def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multipl
         direct = vis if shadows else np.ones_like(vis)
         lit = np.where(direct >= V_SKIP, direct, 0.0)[..., None]
         for t in lobes:
-            s = cf.shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_nodes)
+            s = cf.shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_nodes, cap)
             out[t] += amp * lit * s
         if multiple:
             out["MS"] += amp * dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_a, vis,

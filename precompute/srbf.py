@@ -66,6 +66,9 @@ def srbf_integral(lam):
 
 # ---------------------------------------------------------------- the light set
 
+MERGE_CLOSENESS = 0.1          # near-duplicate lights: axes within 0.1 lam, bandwidths within 10 %
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class SRBFLights:
     """N SRBF lights: unit axes (N, 3), bandwidths lam (N,), RGB amplitudes amp (N, 3) >= 0 (§4.1)."""
@@ -76,17 +79,30 @@ class SRBFLights:
     def __len__(self):
         return len(self.lam)
 
+    def __getitem__(self, index) -> "SRBFLights":
+        """The lights selected by a slice, mask or index array."""
+        return dataclasses.replace(self, axes=self.axes[index], lam=self.lam[index], amp=self.amp[index])
+
     def rotated(self, R) -> "SRBFLights":
         """Lights under a Mapping rotation d_img = R d_world: ξ_world = Rᵀ ξ_img (§4.4)."""
-        return SRBFLights(self.axes @ np.asarray(R, dtype=self.axes.dtype), self.lam, self.amp)
+        return dataclasses.replace(self, axes=self.axes @ np.asarray(R, dtype=self.axes.dtype))
 
     def scaled(self, s) -> "SRBFLights":
         """Background Strength s (scalar or RGB) multiplies every amplitude (§4.4)."""
-        return SRBFLights(self.axes, self.lam, self.amp * np.asarray(s, dtype=self.amp.dtype))
+        return dataclasses.replace(self, amp=self.amp * np.asarray(s, dtype=self.amp.dtype))
+
+    def light_power(self) -> np.ndarray:
+        """c_j ∫G_j per light and RGB channel, (N, 3)."""
+        return self.amp * srbf_integral(self.lam)[:, None]
+
+    @staticmethod
+    def amplitudes(power, lam) -> np.ndarray:
+        """The amplitudes c_j of lights of bandwidths lam carrying ``power`` (N, 3)."""
+        return power / srbf_integral(lam)[:, None]
 
     def power(self) -> np.ndarray:
         """Σ_j c_j ∫G_j per RGB channel, (3,)."""
-        return (self.amp * srbf_integral(self.lam)[:, None]).sum(axis=0)
+        return self.light_power().sum(axis=0)
 
     def culled(self, fraction) -> tuple["SRBFLights", float]:
         """The lights without the weakest, dropped while their summed power (luminance of c_j ∫G_j) stays
@@ -95,7 +111,7 @@ class SRBFLights:
         of the hair's brightness (measured in the tests)."""
         if not (0.0 <= fraction < 1.0):
             raise ValueError(f"cull fraction {fraction!r} must be in [0, 1): the share of the power to drop")
-        power = (self.amp @ np.asarray(REC709_LUMA, dtype=self.amp.dtype)) * srbf_integral(self.lam)
+        power = self.light_power() @ np.asarray(REC709_LUMA, dtype=self.amp.dtype)
         total = float(power.sum())
         if len(self) == 0 or total <= 0.0:
             return self, 0.0
@@ -103,8 +119,35 @@ class SRBFLights:
         dropped = np.cumsum(power[order]) <= fraction * total
         keep = np.ones(len(self), bool)
         keep[order[dropped]] = False
-        return (SRBFLights(self.axes[keep], self.lam[keep], self.amp[keep]),
-                float(power[~keep].sum() / total))
+        return self[keep], float(power[~keep].sum() / total)
+
+    def merged(self, closeness=MERGE_CLOSENESS) -> tuple["SRBFLights", int]:
+        """Near-duplicates merged, strongest first: a light joins a stronger one whose axis lies within
+        ``closeness`` x the smaller bandwidth and whose bandwidth is within a factor 1 + closeness (for
+        directional lights, lam = 0: the same direction).  The merged light keeps the pair's power, with the
+        power-weighted axis and bandwidth.  Returns (lights, how many were merged away)."""
+        weight = self.light_power() @ np.asarray(REC709_LUMA, dtype=self.amp.dtype)
+        power, axes, lam = self.light_power().copy(), self.axes.copy(), self.lam.copy()
+        alive = np.ones(len(self), bool)
+        for i in np.argsort(-weight, kind="stable"):
+            if not alive[i]:
+                continue
+            small, big = np.minimum(lam, lam[i]), np.maximum(lam, lam[i])
+            near = (alive & (np.arange(len(self)) != i) & (big <= (1.0 + closeness) * small) &
+                    (np.linalg.norm(axes - axes[i], axis=1) <= closeness * small + 1e-7))
+            if near.any():
+                w = np.concatenate([[weight[i]], weight[near]])
+                w = w / w.sum() if w.sum() > 0 else np.full(len(w), 1.0 / len(w))
+                mean = w @ np.concatenate([axes[i:i + 1], axes[near]])
+                axes[i] = mean / np.linalg.norm(mean)
+                lam[i] = w @ np.concatenate([lam[i:i + 1], lam[near]])
+                power[i] += power[near].sum(axis=0)
+                weight[i] += weight[near].sum()
+                alive[near] = False
+        if alive.all():
+            return self, 0
+        out = dataclasses.replace(self, axes=axes, lam=lam, amp=self.amplitudes(power, lam))
+        return out[alive], int((~alive).sum())
 
     def radiance(self, dirs) -> np.ndarray:
         """Σ_j c_j G(ω; ξ_j, λ_j) for directions (..., 3) -> (..., 3), evaluated in chunks."""

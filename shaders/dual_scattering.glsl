@@ -277,7 +277,7 @@ vec3 smooth_lobe_srbf(int lobe, HairParams prm, vec3 alpha, vec3 beta, float the
   vec3 log_b, mu3, lam3, lo, hi, n;
   for (int c = 0; c < 3; c++) {
     vec4 lp = longitudinal_product(alpha[c], beta[c], theta_o, theta_j, lam_j);
-    vec3 win = quadrature_window(lp.y, lp.z);
+    vec3 win = quadrature_window(lp.y, lp.z, float(MAX_SEGMENTS));
     log_b[c] = lp.x;
     mu3[c] = lp.y;
     lam3[c] = lp.z;
@@ -351,10 +351,17 @@ vec3 dual_light(HairParams prm, float theta_o, float phi_o, float theta_j, float
   return result;
 }
 
+/* one lobe under light j: a directional light (flag 128: lam = 0, amp its power) or an SRBF */
+vec3 shade_lobe(int lobe, HairParams prm, vec2 o, vec2 l, float lam_j, int flags)
+{
+  return ((flags & 128) != 0) ? shade_lobe_directional(lobe, prm, o.x, o.y, l.x, l.y)
+                              : shade_lobe_srbf(lobe, prm, o.x, o.y, l.x, l.y, lam_j);
+}
+
 /* §7.6, §5.5: per lobe the V_j-shadowed single scattering and the multiple scattering, summed over the
  * SRBF lights of the uniform buffer; V_j = exp(-tau_j) and n_j from the opacity maps at p when bound
  * (else 1 and 0).  Flags (a compile-time constant at the call, so unused terms compile away): lobe
- * bits 1, 2, 4; 8 multiple scattering; 16 V_j on the direct terms; 32 maps bound. */
+ * bits 1, 2, 4; 8 multiple scattering; 16 V_j on the direct terms; 32 maps bound; 128 directional lights. */
 void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, int flags, out vec3 r, out vec3 tt, out vec3 trt,
            out vec3 ms)
 {
@@ -375,13 +382,13 @@ void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, int flags, out vec3 
     float direct = ((flags & 16) != 0) ? visibility : 1.0;
     if (direct >= V_SKIP) {
       if ((flags & 1) != 0) {
-        r += amp * direct * shade_lobe_srbf(0, prm, o.x, o.y, l.x, l.y, axis_lam.w);
+        r += amp * direct * shade_lobe(0, prm, o, l, axis_lam.w, flags);
       }
       if ((flags & 2) != 0) {
-        tt += amp * direct * shade_lobe_srbf(1, prm, o.x, o.y, l.x, l.y, axis_lam.w);
+        tt += amp * direct * shade_lobe(1, prm, o, l, axis_lam.w, flags);
       }
       if ((flags & 4) != 0) {
-        trt += amp * direct * shade_lobe_srbf(2, prm, o.x, o.y, l.x, l.y, axis_lam.w);
+        trt += amp * direct * shade_lobe(2, prm, o, l, axis_lam.w, flags);
       }
     }
     if ((flags & 8) != 0) {

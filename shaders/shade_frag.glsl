@@ -2,7 +2,8 @@
  * TRT and multiple scattering premultiplied by 1 - exp(-tau), tau the summed optical depth of all
  * strands there.  SHADE_FLAGS (a compile-time constant, one shader variant per value) selects the
  * terms; with bit 64 the multiple scattering comes from the half-rate pass (ms_half_frag.glsl) through
- * a hair-aware bilinear upsampling. */
+ * a hair-aware bilinear upsampling.  A light chunk after the first (counts.y > 0) adds its colour
+ * with alpha 0. */
 
 /* the half-rate MS at full-rate pixel p: bilinear over the four nearest blocks that hold hair (alpha 1) */
 vec3 upsampled_ms(ivec2 p)
@@ -25,10 +26,11 @@ void main()
 {
   ivec2 p = ivec2(gl_FragCoord.xy);
   vec4 cover = texelFetch(gb_coverage, p, 0);   /* x: summed optical depth, y: 1 behind an occluder */
+  float first_chunk = (hair.counts.y == 0) ? 1.0 : 0.0;
   vec3 u, v, wo, pos;
   HairParams prm;
   if (!hair_pixel(p, u, v, wo, pos, prm)) {
-    vec4 background = vec4(0.0, 0.0, 0.0, cover.y);  /* occluders hold out */
+    vec4 background = vec4(0.0, 0.0, 0.0, cover.y * first_chunk);  /* occluders hold out */
     o_r = background;
     o_tt = background;
     o_trt = background;
@@ -41,7 +43,7 @@ void main()
     ms = upsampled_ms(p);
   }
   float hair_alpha = 1.0 - exp(-cover.x);
-  float alpha = 1.0 - exp(-cover.x) * (1.0 - cover.y);     /* hair over a black holdout */
+  float alpha = (1.0 - exp(-cover.x) * (1.0 - cover.y)) * first_chunk;     /* hair over a black holdout */
   o_r = vec4(r * hair_alpha, alpha);
   o_tt = vec4(tt * hair_alpha, alpha);
   o_trt = vec4(trt * hair_alpha, alpha);

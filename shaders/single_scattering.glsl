@@ -7,6 +7,7 @@
 #define RATIO_MAX 4.0
 #define EXP_MAX 80.0
 #define MAX_SEGMENTS 8
+#define KAPPA_POINT 1.0e6
 
 struct HairParams {
   vec3 alpha;   /* R, TT, TRT shifts */
@@ -45,13 +46,13 @@ vec4 longitudinal_product(float alpha, float beta, float theta_o, float theta_j,
               sqrt(var_m * var_j / (var_m + var_j)), 0.0);
 }
 
-/* §5.4 step 2: window [x_a, x_b] clipped to [-pi/2, pi/2] and the segment count n in {2, 4, 8} */
-vec3 quadrature_window(float mu3, float lam3)
+/* §5.4 step 2: window [x_a, x_b] clipped to [-pi/2, pi/2] and the segment count n in {2, 4, 8}, at most cap */
+vec3 quadrature_window(float mu3, float lam3, float cap)
 {
   float lo = mu3 - 3.0 * lam3;
   float hi = mu3 + 3.0 * lam3;
   bool clipped = (lo < -HALF_PI) || (hi > HALF_PI);
-  float n = (lam3 < 0.05) ? 2.0 : (((lam3 >= 0.3) || clipped) ? 8.0 : 4.0);
+  float n = min((lam3 < 0.05) ? 2.0 : (((lam3 >= 0.3) || clipped) ? 8.0 : 4.0), cap);
   return vec3(max(lo, -HALF_PI), min(hi, HALF_PI), n);
 }
 
@@ -187,35 +188,39 @@ float srbf_theta_correction(float x, float theta_j, float lam_j, bool wide)
   return exp(min(wide ? circ : circ + d * d / (lam_j * lam_j), EXP_MAX));
 }
 
+/* §5.3: the lobe's azimuthal factor N_t against the SRBF's circular Gaussian of sharpness kappa_p */
+vec3 lobe_inner(int lobe, HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p, float eta_s)
+{
+  if (lobe == 0) {
+    return r_inner(prm, theta_d, phi_o, phi_j, kappa_p);
+  }
+  if (lobe == 1) {
+    return tt_inner(prm, theta_d, phi_o, phi_j, kappa_p);
+  }
+  return trt_inner(prm, theta_d, phi_o, phi_j, kappa_p, eta_s);
+}
+
 /* §5.4 step 3: f_t(x) = N_t(x) cos^2 x / cos^2 theta_d, times the SRBF theta correction */
 vec3 lobe_integrand(int lobe, HairParams prm, float x, float theta_o, float theta_j, float phi_o,
                     float phi_j, float lam_j, float eta_s, bool wide)
 {
   float theta_d = 0.5 * (theta_o - x);
-  float kappa_p = srbf_azimuthal_kappa(lam_j, cos(x), cos(theta_j));
-  vec3 inner;
-  if (lobe == 0) {
-    inner = r_inner(prm, theta_d, phi_o, phi_j, kappa_p);
-  }
-  else if (lobe == 1) {
-    inner = tt_inner(prm, theta_d, phi_o, phi_j, kappa_p);
-  }
-  else {
-    inner = trt_inner(prm, theta_d, phi_o, phi_j, kappa_p, eta_s);
-  }
+  vec3 inner = lobe_inner(lobe, prm, theta_d, phi_o, phi_j, srbf_azimuthal_kappa(lam_j, cos(x), cos(theta_j)),
+                          eta_s);
   float cd = max(cos(theta_d), COS_MIN);
   float ratio = min(cos(x) * cos(x) / (cd * cd), RATIO_MAX);
   return inner * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
 }
 
-/* §5.4 steps 2-5: S_{j,t} of one lobe under one unit-amplitude SRBF */
+/* §5.4 steps 2-5: S_{j,t} of one lobe under one unit-amplitude SRBF, at most SEGMENT_CAP segments (the
+ * quality setting, a compile-time constant of the variant) */
 vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j,
                      float lam_j)
 {
   float alpha = prm.alpha[lobe];
   float beta = prm.beta[lobe];
   vec4 lp = longitudinal_product(alpha, beta, theta_o, theta_j, lam_j);
-  vec3 win = quadrature_window(lp.y, lp.z);
+  vec3 win = quadrature_window(lp.y, lp.z, float(SEGMENT_CAP));
   if (lp.x < LOG_B_MIN || !(win.y > win.x)) {
     return vec3(0.0);
   }
@@ -234,4 +239,19 @@ vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float
     f0 = f1;
   }
   return prm.s_M * exp(lp.x) / (SQRT_2PI * beta) * max(integral, vec3(0.0));   /* f >= 0: no round-off sign */
+}
+
+/* §5.1 with G_j -> delta: S_t(w_j, w_o) cos theta_j = s_M M_t N_t cos theta_j / cos^2 theta_d of one
+ * unit-power directional light, N_t the fitted lobes at a point (§5.3 against a circular Gaussian of
+ * sharpness KAPPA_POINT, over its integral) */
+vec3 shade_lobe_directional(int lobe, HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j)
+{
+  float beta = prm.beta[lobe];
+  float d = theta_j - (2.0 * prm.alpha[lobe] - theta_o);
+  float m = prm.s_M * exp(-d * d / (8.0 * beta * beta)) / (SQRT_2PI * beta);
+  float theta_d = 0.5 * (theta_o - theta_j);
+  float eta_s = eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o));
+  vec3 inner = lobe_inner(lobe, prm, theta_d, phi_o, phi_j, KAPPA_POINT, eta_s) / circ_integral_kappa(KAPPA_POINT);
+  float cd = max(cos(theta_d), COS_MIN);
+  return m * cos(theta_j) / (cd * cd) * inner;
 }

@@ -57,7 +57,9 @@ def test_bundled_presets_match_cycles_melanin_and_render(hair, renderer):
         presets.apply(hair.hair_look, data)
         renderer.set_lighting(hair.hair_look.to_params(), lights)
         img = renderer.render(vp, eye, 32, 32, pf, key="presets")["TT"]
-        assert np.all(np.isfinite(img)) and img[..., 3].max() > 0
+        drawn = np.all(np.isfinite(img)) and img[..., 3].max() > 0
+        assert drawn, f"{name}: nothing drawn; G-buffer maxima " + str(
+            {k: v.reshape(-1, 4).max(axis=0).round(4).tolist() for k, v in renderer.read_gbuffer(32, 32).items()})
         means[name] = img[..., :3].sum() / max(img[..., 3].sum(), 1e-9)
     assert means["platinum"] > means["blond"] > means["brown"] > means["black"]
 

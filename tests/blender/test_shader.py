@@ -10,6 +10,7 @@ import support
 from hair_lookdev.addon.gpu_util import ShaderCompileError, compile_shader
 from hair_lookdev.precompute import closed_form, envmap, ground_truth, srbf
 from hair_lookdev.precompute.params import DEG, LOBES, HairParams
+from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.srbf import SRBFLights
 
 RTOL = 1e-3                    # float32 tolerance where the radiance is not tiny (> 1e-3 of the max)
@@ -59,6 +60,55 @@ def test_glsl_matches_numpy_twin(renderer, tabs, variant):
     worst = compare(images, twin)
     print(f"\n{variant}: GLSL vs numpy twin max rel " + "  ".join(f"{t} {e:.1e}" for t, e in worst.items()))
     assert max(worst.values()) <= RTOL
+
+
+def test_directional_lights_in_chunks_match_numpy_twin(renderer, tabs):
+    """300 directional lights: the point-lobe variant, shaded in three uniform-buffer chunks over one
+    G-buffer (alpha from the first only), per pixel against the twin."""
+    rng = np.random.default_rng(12)
+    h, w = 16, 24
+    u, v, wo = random_gbuffer(rng, h, w)
+    n = 300
+    lights = DirectionalLights(unit(rng.normal(size=(n, 3))).astype(np.float32), np.zeros(n, np.float32),
+                               rng.uniform(0.0, 0.05, (n, 3)).astype(np.float32))
+    prm = HairParams(ecc=0.9)
+    with pytest.raises(ValueError, match="at most 128 SRBF lights"):
+        renderer.set_lighting(prm, lights)
+    renderer.set_lighting(prm, lights, multiple=False, shadows=False)
+    images = renderer.shade_gbuffer(u, v, wo)
+    twin = closed_form.shade(prm, tabs, lights, *(a.reshape(-1, 3) for a in (u, v, wo)))
+    worst = compare(images, twin)
+    print("\ndirectional, 3 chunks: GLSL vs numpy twin max rel " + "  ".join(f"{t} {e:.1e}" for t, e in worst.items()))
+    assert max(worst.values()) <= RTOL
+    for t in LOBES:
+        np.testing.assert_allclose(images[t][..., 3], 1.0)
+
+
+@pytest.mark.parametrize("cap", (4, 2))
+def test_quality_segment_caps_match_numpy_twin(renderer, tabs, cap):
+    """The Medium and Draft quality variants (at most 4 / 2 quadrature segments) are the twin's cap."""
+    rng = np.random.default_rng(13)
+    u, v, wo = random_gbuffer(rng, 16, 24)
+    n = 8
+    lights = SRBFLights(unit(rng.normal(size=(n, 3))).astype(np.float32), np.geomspace(0.02, 1.2, n).astype(np.float32),
+                        rng.uniform(0.1, 3.0, (n, 3)).astype(np.float32))
+    renderer.set_lighting(HairParams(), lights, multiple=False, shadows=False)
+    renderer.segment_cap = cap
+    try:
+        images = renderer.shade_gbuffer(u, v, wo)
+    finally:
+        renderer.segment_cap = 8
+    flat = [a.reshape(-1, 3) for a in (u, v, wo)]
+    worst = compare(images, closed_form.shade(HairParams(), tabs, lights, *flat, cap=cap))
+    full = closed_form.shade(HairParams(), tabs, lights, *flat)
+    assert max(worst.values()) <= RTOL
+    assert any(not np.allclose(images[t][..., :3].reshape(-1, 3), full[t], rtol=1e-3) for t in LOBES)
+
+
+def test_mixed_directional_and_srbf_lights_are_refused(renderer):
+    lights = SRBFLights(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), np.array([0.0, 0.3]), np.ones((2, 3)))
+    with pytest.raises(ValueError, match="either directional"):
+        renderer.set_lighting(HairParams(), lights, multiple=False, shadows=False)
 
 
 def test_per_pixel_absorption_override(renderer, tabs):

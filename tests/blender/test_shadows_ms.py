@@ -279,6 +279,6 @@ def test_light_culling_error_follows_the_dropped_power(tabs, gpu_context):
     for fraction in (0.01, 0.05):
         got = sum(images[fraction][t][mask, :3] for t in LOBES + ("MS",))
         rel = float(np.sqrt(np.mean(np.square(got - full))) / np.mean(full))
-        n, given, dropped = kept[fraction]
+        n, given, dropped, _ = kept[fraction]
         print(f"cull {fraction}: {n} of {given} lights, {dropped:.4f} of the power dropped, rel. RMSE {rel:.4f}")
         assert n < given and dropped <= fraction and rel <= 3.0 * dropped + 1e-3

@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from hair_lookdev.precompute import closed_form, ground_truth, tables
+from hair_lookdev.precompute import closed_form, envmap, ground_truth, srbf, tables
+from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.params import DEG, LOBES, HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
 
@@ -29,6 +30,9 @@ GRAZING = [(1.3, -1.45, 0.4), (1.3, -0.6, 3.0), (0.2, 1.48, 1.0), (-0.4, -1.48, 
 # R < 0.5 % representation + quadrature; narrow SRBFs see the representation pointwise).
 BUDGET = {"R": 0.03, "TT": 0.06, "TRT": 0.15}
 GRAZING_BUDGET = {"R": 0.25, "TT": 0.25, "TRT": 0.4}
+# measured: cap 4 gives R 5.4 %, TRT 7.2 % at lambda 0.8 (the full rule 1.6 %, 1.5 %); cap 2 R 8.7 %, TT 6.4 %,
+# TRT 17.9 % there; at lambda <= 0.3 both stay within 1.5 points of the full rule
+QUALITY_BUDGET = {4: {"R": 0.07, "TT": 0.05, "TRT": 0.09}, 2: {"R": 0.11, "TT": 0.08, "TRT": 0.22}}
 
 
 def direction(theta, phi):
@@ -40,11 +44,11 @@ def tabs():
     return tables.load_or_bake()[0]
 
 
-def closed_form_single(tabs, theta_o, theta_j, dphi, lam, prm=PRM, lobes=LOBES, dtype=np.float64):
+def closed_form_single(tabs, theta_o, theta_j, dphi, lam, prm=PRM, lobes=LOBES, dtype=np.float64, cap=8):
     wo, xi = direction(theta_o, 0.0), direction(theta_j, -dphi)
     lights = SRBFLights(xi[None].astype(dtype), np.array([lam], dtype), np.ones((1, 3), dtype))
     out = closed_form.shade(prm, tabs, lights, U[None].astype(dtype), V[None].astype(dtype),
-                            wo[None].astype(dtype), lobes)
+                            wo[None].astype(dtype), lobes, cap)
     return {t: out[t][0] for t in lobes}
 
 
@@ -52,9 +56,9 @@ def reference_single(theta_o, theta_j, dphi, lam, lobe, prm=PRM):
     return ground_truth.srbf_reference(prm, direction(theta_j, -dphi), lam, U, V, direction(theta_o, 0.0), lobe)
 
 
-def sweep_errors(tabs, configs, lam):
+def sweep_errors(tabs, configs, lam, cap=8):
     """{lobe: (rel L2 over the configs and channels, worst relative error where ref > 1 % of the max)}."""
-    cf = [closed_form_single(tabs, *c, lam) for c in configs]
+    cf = [closed_form_single(tabs, *c, lam, cap=cap) for c in configs]
     out = {}
     for t in LOBES:
         got = np.array([c[t] for c in cf])
@@ -71,6 +75,17 @@ def test_single_srbf_matches_ground_truth(tabs, lam):
     print(f"\nlambda={lam}: " + "  ".join(f"{t} relL2 {e[0]:.3f} max {e[1]:.3f}" for t, e in errors.items()))
     for t, (rel_l2, _) in errors.items():
         assert rel_l2 <= BUDGET[t], f"{t} at lambda={lam}: rel L2 {rel_l2:.3f} > {BUDGET[t]}"
+
+
+@pytest.mark.parametrize("cap", (4, 2))
+def test_quality_caps_error_against_ground_truth(tabs, cap):
+    """The Medium / Draft quality settings (at most 4 / 2 segments) against the ground truth, where the cap
+    bites (bandwidths of 4 and 8 segments): within QUALITY_BUDGET, which the setting's description quotes."""
+    for lam in (0.1, 0.3, 0.8):
+        errors = sweep_errors(tabs, REGULAR, lam, cap)
+        print(f"\ncap {cap}, lambda={lam}: " + "  ".join(f"{t} relL2 {e[0]:.3f}" for t, e in errors.items()))
+        for t, (rel_l2, _) in errors.items():
+            assert rel_l2 <= QUALITY_BUDGET[cap][t], f"{t} at lambda={lam}, cap {cap}: rel L2 {rel_l2:.3f}"
 
 
 @pytest.mark.parametrize("lam", (0.05, 0.3))
@@ -167,3 +182,44 @@ def test_stability_sweep_finite_and_non_negative(tabs, variant):
                 for t, rgb in out.items():
                     assert np.all(np.isfinite(rgb)), f"{t}: non-finite radiance for {variant}"
                     assert np.all(rgb >= 0.0), f"{t}: negative radiance for {variant}"
+
+
+def directional_single(tabs, theta_o, theta_j, dphi, prm=PRM, lobes=LOBES):
+    wo, d = direction(theta_o, 0.0), direction(theta_j, -dphi)
+    out = closed_form.shade(prm, tabs, DirectionalLights(d[None], np.zeros(1), np.ones((1, 3))), U[None], V[None],
+                            wo[None], lobes)
+    return {t: out[t][0] for t in lobes}
+
+
+def test_directional_light_is_the_narrow_srbf_limit(tabs):
+    """A directional light of unit power equals an SRBF of unit power as lam -> 0 (same lobes)."""
+    lam = 0.002
+    for c in REGULAR:
+        point = directional_single(tabs, *c)
+        narrow = closed_form_single(tabs, *c, lam)
+        for t in LOBES:
+            np.testing.assert_allclose(point[t], narrow[t] / srbf.srbf_integral(lam), rtol=2e-3,
+                                       atol=1e-6 * max(1.0, float(np.max(point[t]))))
+
+
+def test_directional_light_matches_the_exact_model(tabs):
+    """Against the exact Marschner model at the same direction (ground_truth.directional_reference): only
+    the lobe representation differs, so the SRBF budgets hold pointwise."""
+    got = {t: np.array([directional_single(tabs, *c)[t] for c in REGULAR]) for t in LOBES}
+    for t in LOBES:
+        ref = np.array([ground_truth.directional_reference(PRM, direction(th_j, -dphi)[None], np.ones(1), U, V,
+                                                           direction(th_o, 0.0), t) for th_o, th_j, dphi in REGULAR])
+        rel_l2 = float(np.sqrt(np.sum((got[t] - ref) ** 2) / np.sum(ref ** 2)))
+        print(f"directional {t}: rel L2 {rel_l2:.3f}")
+        assert rel_l2 <= BUDGET[t]
+
+
+def test_directional_lights_from_a_map_keep_its_power():
+    rng = np.random.default_rng(2)
+    env = envmap.EnvMap(rng.gamma(0.5, 1.0, (16, 32, 3)).astype(np.float32))
+    lights = DirectionalLights.from_envmap(env, 40, seed=3)
+    assert len(lights) == 40 and np.all(lights.lam == 0.0)
+    np.testing.assert_allclose(lights.power(), env.power(), rtol=1e-9)
+    kept, dropped = lights.culled(0.2)
+    assert isinstance(kept, DirectionalLights) and 0.0 < dropped <= 0.2
+    np.testing.assert_allclose(kept.power() @ envmap.REC709_LUMA, (1 - dropped) * (env.power() @ envmap.REC709_LUMA))

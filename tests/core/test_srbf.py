@@ -364,3 +364,39 @@ def test_prop_fit_of_any_positive_map(k, seed, floor, n):
     assert np.all(lights.amp >= 0) and np.all((lights.lam > 0) & (lights.lam <= 1.5))
     assert np.isfinite(report.rel_l2) and report.rel_l2 <= 1.0 + 1e-6
     assert report.power_ratio == pytest.approx(1.0, abs=0.05)
+
+
+def test_near_duplicate_lights_merge_and_keep_their_power():
+    """Five near copies (axes 0.05 lam apart, bandwidths 5 % off) of twenty lights merge away; power is
+    kept exactly and the radiance field moves by well under 1 %; distinct lights are left alone."""
+    rng = np.random.default_rng(4)
+    axes = rng.normal(size=(20, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    base = SRBFLights(axes, rng.uniform(0.1, 0.5, 20), rng.uniform(0.5, 2.0, (20, 3)))
+    assert base.merged()[1] == 0
+    pick = np.arange(5)
+    side = np.cross(axes[pick], [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    near = axes[pick] + 0.05 * base.lam[pick, None] * side
+    copies = SRBFLights(near / np.linalg.norm(near, axis=1, keepdims=True), 1.05 * base.lam[pick],
+                        0.5 * base.amp[pick])
+    both = SRBFLights(*(np.concatenate([getattr(base, k), getattr(copies, k)]) for k in ("axes", "lam", "amp")))
+    merged, count = both.merged()
+    assert count == 5 and len(merged) == 20
+    np.testing.assert_allclose(merged.power(), both.power(), rtol=1e-12)
+    dirs = envmap.texel_directions(64, 128).reshape(-1, 3)
+    w = envmap.texel_solid_angles(64, 128).reshape(-1)[:, None]
+    a, b = both.radiance(dirs), merged.radiance(dirs)
+    rel = float(np.sqrt(np.sum(w * (a - b) ** 2) / np.sum(w * a ** 2)))
+    print(f"merging 5 near-duplicates moves the radiance by {rel:.4f} relative L2")
+    assert rel < 0.01
+
+
+def test_directional_duplicates_merge_exactly():
+    from hair_lookdev.precompute.directional import DirectionalLights
+    axes = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    lights = DirectionalLights(axes, np.zeros(3), np.array([[1.0, 1.0, 1.0], [2.0, 0.0, 0.0], [0.5, 0.5, 0.5]]))
+    merged, count = lights.merged()
+    assert count == 1 and isinstance(merged, DirectionalLights)
+    np.testing.assert_allclose(merged.amp[0], [1.5, 1.5, 1.5])
+    np.testing.assert_allclose(merged.axes[0], [0.0, 0.0, 1.0])
