@@ -17,20 +17,25 @@ from .renderer import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_
 
 DEFAULT_RADIUS = 0.00004            # metres: a human hair radius (40 micrometres) where none is given
 SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
-LOBE_ATTRIBUTES = ("shift_scale", "width_scale", "ior")   # per-point or per-curve FLOAT modifiers
-LOBE_DEFAULTS = (1.0, 1.0, 0.0)      # no change; IOR 0 means the global IOR
-IOR_LIMITS = (1.01, 3.0)
+# Per-point or per-curve FLOAT modifiers, in the order of HairGeometry.lobe + .scatter: (target, built-in
+# attribute name, the value that changes nothing).  Scales multiply the look's value; IOR and eccentricity
+# replace it (0 keeps it) and are clamped to the model's limits.
+STRAND_MODIFIERS = (('SHIFT', "shift_scale", 1.0), ('WIDTH', "width_scale", 1.0), ('IOR', "ior", 0.0),
+                    ('ECCENTRICITY', "eccentricity", 0.0), ('GLINT', "glint_scale", 1.0),
+                    ('CAUSTIC_WIDTH', "caustic_width_scale", 1.0), ('DENSITY_FRONT', "density_front_scale", 1.0),
+                    ('DENSITY_BACK', "density_back_scale", 1.0))
+OVERRIDE_LIMITS = {'IOR': (1.01, 3.0), 'ECCENTRICITY': (0.5, 1.0)}
 
 
 class Mapping(collections.namedtuple("Mapping", "target attribute source target_range")):
     """A parameter driven by a Curves attribute: ``target`` one of 'ABSORPTION' (a colour or vector
-    attribute, per channel), 'MELANIN' (a float, through Cycles' melanin formula), 'SHIFT', 'WIDTH' (lobe
-    scales), 'IOR'; the value maps linearly from ``source`` (lo, hi), clamped, onto ``target_range``; a
-    ``source`` of None passes it through unchanged (the built-in names of SIGMA_ATTRIBUTE and LOBE_ATTRIBUTES)."""
+    attribute, per channel), 'MELANIN' (a float, through Cycles' melanin formula) or a STRAND_MODIFIERS
+    target; the value maps linearly from ``source`` (lo, hi), clamped, onto ``target_range``; a ``source``
+    of None passes it through unchanged (the built-in names of SIGMA_ATTRIBUTE and STRAND_MODIFIERS)."""
 
 
 BUILT_IN = (Mapping('ABSORPTION', SIGMA_ATTRIBUTE, None, None),
-            *(Mapping(t, n, None, None) for t, n in zip(('SHIFT', 'WIDTH', 'IOR'), LOBE_ATTRIBUTES)))
+            *(Mapping(t, n, None, None) for t, n, _ in STRAND_MODIFIERS))
 
 
 def attribute_mappings(look):
@@ -117,7 +122,7 @@ def perpendicular(t):
     return (v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
 
-def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, lobe=None):
+def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, modifiers=None):
     """HairGeometry from raw arrays: drops curves with < 2 points, non-finite positions or zero length
     (with an ExtractionWarning), transforms to world space and computes tangents and axes."""
     positions = np.asarray(positions, np.float32).reshape(-1, 3)
@@ -151,8 +156,8 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, lobe
     if sigma is not None:
         sig[:, :3] = np.asarray(sigma, np.float32).reshape(-1, 3)[point_keep]
         sig[:, 3] = 1.0
-    mods = np.zeros((len(pos), 4), np.float32)
-    mods[:, :3] = LOBE_DEFAULTS if lobe is None else np.asarray(lobe, np.float32).reshape(-1, 3)[point_keep]
+    mods = (np.broadcast_to(np.array([d for _, _, d in STRAND_MODIFIERS], np.float32), (len(pos), 8))
+            if modifiers is None else np.asarray(modifiers, np.float32).reshape(-1, 8)[point_keep])
     if matrix is not None:
         m = np.asarray(matrix, np.float64)
         pos = (pos @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
@@ -164,7 +169,8 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, lobe
                       f"drawn with {DEFAULT_RADIUS * 1e6:.0f} micrometres (set the Curves' radius attribute)",
                       ExtractionWarning, stacklevel=2)
     rad = np.where(bad_radius, DEFAULT_RADIUS, rad).astype(np.float32)
-    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig, mods, new_offsets)
+    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig,
+                        np.ascontiguousarray(mods[:, :4]), np.ascontiguousarray(mods[:, 4:]), new_offsets)
 
 
 def hair_from_object(obj, depsgraph):
@@ -181,9 +187,9 @@ def hair_from_object(obj, depsgraph):
     if r is not None and r.domain == 'POINT':
         radius = _read(r.data, "value", n_points, 1)
     look = getattr(obj, "hair_look", None)
-    sigma, lobe = strand_parameters(cv, np.diff(offsets), attribute_mappings(look),
-                                    look.melanin_redness if look is not None else 0.5)
-    return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world), lobe)
+    sigma, modifiers = strand_parameters(cv, np.diff(offsets), attribute_mappings(look),
+                                         look.melanin_redness if look is not None else 0.5)
+    return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world), modifiers)
 
 
 def check_budget(name, n_points, n_curves, budget=None):
@@ -199,9 +205,9 @@ def check_budget(name, n_points, n_curves, budget=None):
 
 
 def strand_parameters(curves, counts, mappings, redness):
-    """(sigma (P, 3) or None, lobe modifiers (P, 3) or None) per point from the mapped attributes; a
+    """(sigma (P, 3) or None, STRAND_MODIFIERS (P, 8) or None) per point from the mapped attributes; a
     mapping whose attribute is missing (user mappings only) or has the wrong kind is ignored with a warning."""
-    sigma, lobe = None, {}
+    sigma, modifiers = None, {}
     for m in mappings:
         width = 3 if m.target == 'ABSORPTION' else 1
         values = _per_point(curves, m.attribute, counts, width, user=m.source is not None)
@@ -215,13 +221,16 @@ def strand_parameters(curves, counts, mappings, redness):
         elif m.target == 'ABSORPTION':
             sigma = np.maximum(values, 0.0)
         else:
-            v = values[:, 0]                                  # an IOR of 0 keeps the look's IOR
-            lobe[m.target] = np.where(v > 0.0, np.clip(v, *IOR_LIMITS), 0.0) if m.target == 'IOR' else v
-    if not lobe:
+            v = values[:, 0]
+            if m.target in OVERRIDE_LIMITS:                   # 0 keeps the look's value
+                v = np.where(v > 0.0, np.clip(v, *OVERRIDE_LIMITS[m.target]), 0.0)
+            elif m.target not in ('SHIFT', 'WIDTH'):          # scales of non-negative parameters
+                v = np.maximum(v, 0.0)
+            modifiers[m.target] = v
+    if not modifiers:
         return sigma, None
     n = int(counts.sum())
-    return sigma, np.stack([lobe.get(t, np.full(n, d, np.float32))
-                            for t, d in zip(('SHIFT', 'WIDTH', 'IOR'), LOBE_DEFAULTS)], -1)
+    return sigma, np.stack([modifiers.get(t, np.full(n, d, np.float32)) for t, _, d in STRAND_MODIFIERS], -1)
 
 
 def _per_point(curves, name, counts, width, user=False):

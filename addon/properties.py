@@ -71,7 +71,12 @@ class HairLookAttributeMap(bpy.types.PropertyGroup):
                ('ABSORPTION', "Absorption", "A colour or vector: absorption per channel (a float: all three)"),
                ('SHIFT', "Shift Scale", "A float scaling the three lobe shifts"),
                ('WIDTH', "Width Scale", "A float scaling the three lobe widths"),
-               ('IOR', "IOR", "A float: the index of refraction (1.01-3)")),
+               ('IOR', "IOR", "A float: the index of refraction (1.01-3)"),
+               ('ECCENTRICITY', "Eccentricity", "A float: the fibre's minor/major axis ratio (0.5-1)"),
+               ('GLINT', "Glint Scale", "A float scaling the glint intensity"),
+               ('CAUSTIC_WIDTH', "Caustic Width Scale", "A float scaling the caustic width"),
+               ('DENSITY_FRONT', "Front Density Scale", "A float scaling d_f (forward multiple scattering)"),
+               ('DENSITY_BACK', "Back Density Scale", "A float scaling d_b (backward multiple scattering)")),
         description="The parameter the attribute drives")
     from_min: bpy.props.FloatProperty(name="From Min", default=0.0, update=_redraw,
                                       description="Attribute value mapped to To Min")

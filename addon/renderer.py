@@ -24,9 +24,9 @@ from .paths import user_cache
 
 MAX_LIGHTS = 128
 VERTEX_ATTRIBUTES = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1), ("a_sigma", 4),
-                     ("a_lobe", 4))    # the ribbon vertex format (float32 components)
+                     ("a_lobe", 4), ("a_scatter", 4))    # the ribbon vertex format (float32 components)
 VERTEX_FLOATS = sum(n for _, n in VERTEX_ATTRIBUTES)
-GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 6M points)
+GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 4.5M points)
 
 
 def geometry_bytes(n_points, n_curves):
@@ -40,6 +40,8 @@ LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
 MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT, DIRECTIONAL_BIT = 8, 16, 32, 64, 128   # SHADE_FLAGS bits
 SEGMENT_CAP_BITS = {8: 0, 4: 256, 2: 512}       # the quality setting: most single-scattering segments
 OUTPUTS = LOBES + ("MS",)
+# G-buffer: tangent (w: 1 + d_b scale, > 0 marks hair), major axis (w: glint scale), view (w: caustic width
+# scale), absorption override, lobe modifiers, position (w: d_f scale), coverage
 GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_position", "gb_coverage")
 OPACITY = ("om_depth", "om_tau", "om_count")
 OPAQUE_TAU = 80.0                   # optical depth of a fully covered pixel: 1 - exp(-80) = 1 in float32
@@ -62,13 +64,15 @@ UBO_FLOATS = 4 * (6 + 2 * MAX_LIGHTS)
 class HairGeometry:
     """Strands in world space: points (P, 3) with tangents, major axes, radii, per-point absorption
     override (P, 4: rgb, weight 0 = use the global value), per-point lobe modifiers (P, 4: shift scale,
-    width scale, IOR override or 0, unused) and curve offsets (C + 1,)."""
+    width scale, IOR override or 0, eccentricity override or 0), per-point scattering scales (P, 4: glint,
+    caustic width, d_f, d_b) and curve offsets (C + 1,)."""
     positions: np.ndarray
     tangents: np.ndarray
     normals: np.ndarray
     radius: np.ndarray
     sigma: np.ndarray
     lobe: np.ndarray
+    scatter: np.ndarray
     offsets: np.ndarray
 
     @property
@@ -207,13 +211,11 @@ class HairRenderer:
         info.push_constant('MAT4', "u_view_proj")
         info.push_constant('VEC4', "u_eye")
         info.push_constant('VEC4', "u_pixel")
-        for slot, (kind, attr) in enumerate((('VEC3', "a_pos"), ('VEC3', "a_tan"), ('VEC3', "a_nrm"),
-                                             ('FLOAT', "a_side"), ('FLOAT', "a_radius"),
-                                             ('VEC4', "a_sigma"), ('VEC4', "a_lobe"))):
-            info.vertex_in(slot, kind, attr)
+        for slot, (attr, length) in enumerate(VERTEX_ATTRIBUTES):
+            info.vertex_in(slot, 'FLOAT' if length == 1 else f'VEC{length}', attr)
         io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io")
         for kind, var in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
-                          ('VEC4', "v_sigma"), ('VEC4', "v_lobe")):
+                          ('VEC4', "v_sigma"), ('VEC4', "v_lobe"), ('VEC4', "v_scatter")):
             io.smooth(kind, var)
         info.vertex_out(io)
         return self._compile(name, info, outputs, "gbuffer_vert.glsl", (fragment,))
@@ -329,6 +331,7 @@ class HairRenderer:
         vbo.attr_fill("a_radius", doubled(geom.radius))
         vbo.attr_fill("a_sigma", doubled(geom.sigma))
         vbo.attr_fill("a_lobe", doubled(geom.lobe))
+        vbo.attr_fill("a_scatter", doubled(geom.scatter))
         tris = _ribbon_indices(np.asarray(geom.offsets, np.int64))
         self._batches[key] = None if len(tris) == 0 else gpu.types.GPUBatch(
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
@@ -525,11 +528,12 @@ class HairRenderer:
             out["coverage"] = read_rgba(cov_fb, width, height, 0)[::-1]
         return out
 
-    def shade_gbuffer(self, tangent, normal, view, sigma=None, lobe=None):
-        """Run the shading pass (no opacity maps: V = 1, n = 0) on a G-buffer given as (H, W, 3|4) arrays
-        (rows top-down): tangent (xyz, w = 1 for hair, default 1), major axis, direction to the viewer,
-        absorption override (rgb, weight), lobe modifiers (shift scale, width scale, IOR or 0); every
-        pixel fully covered.  The shader-vs-numpy tests drive it."""
+    def shade_gbuffer(self, tangent, normal, view, sigma=None, lobe=None, scatter=None):
+        """Run the shading pass (no opacity maps: V = 1, n = 0) on a G-buffer given as arrays, rows top-down:
+        tangent, major axis, direction to the viewer (H, W, 3); absorption override (rgb, weight), lobe
+        modifiers (shift scale, width scale, IOR or 0, eccentricity or 0) and scattering scales (glint,
+        caustic width, d_f, d_b), (H, W, 4) each; every pixel a fully covered hair pixel.  The
+        shader-vs-numpy tests drive it."""
         h, w = tangent.shape[:2]
 
         def rgba(a, fill):
@@ -539,6 +543,13 @@ class HairRenderer:
 
         sigma = np.zeros((h, w, 4), np.float32) if sigma is None else sigma
         lobe = np.broadcast_to(np.array([1.0, 1.0, 0.0, 0.0], np.float32), (h, w, 4)) if lobe is None else lobe
-        textures = (rgba(tangent, 1.0), rgba(normal, 1.0), rgba(view, 1.0), rgba(sigma, 0.0), rgba(lobe, 0.0),
-                    rgba(np.zeros((h, w, 3)), 1.0), rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
+        scatter = np.ones((h, w, 4), np.float32) if scatter is None else scatter
+
+        def with_w(a, w_channel):
+            return np.concatenate([np.asarray(a, np.float32)[..., :3], w_channel[..., None]], -1)
+
+        textures = (rgba(with_w(tangent, 1.0 + scatter[..., 3]), 1.0), rgba(with_w(normal, scatter[..., 0]), 1.0),
+                    rgba(with_w(view, scatter[..., 1]), 1.0), rgba(sigma, 0.0), rgba(lobe, 0.0),
+                    rgba(with_w(np.zeros((h, w, 3)), scatter[..., 2]), 1.0),
+                    rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
         return self._read(self._shade(textures, w, h)[0], w, h)

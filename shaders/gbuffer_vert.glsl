@@ -14,5 +14,6 @@ void main()
   v_pos = a_pos;
   v_sigma = a_sigma;
   v_lobe = a_lobe;
+  v_scatter = a_scatter;
   gl_Position = u_view_proj * vec4(a_pos + side * (a_side * half_width), 1.0);
 }

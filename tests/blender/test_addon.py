@@ -185,13 +185,16 @@ def test_attribute_mappings_drive_strand_parameters(registered):
     from hair_lookdev.precompute import principled
     pos, offsets, radius = groom.straight_groom(4)
     obj = groom.make_curves_object("Mapped", pos, offsets, radius, attributes={
-        "paint": ('CURVE', np.array([0.0, 5.0, 10.0, 20.0])), "ior": ('CURVE', np.full(4, 1.6))})
+        "paint": ('CURVE', np.array([0.0, 5.0, 10.0, 20.0])), "ior": ('CURVE', np.full(4, 1.6)),
+        "eccentricity": ('CURVE', np.array([0.0, 0.3, 0.8, 1.0])), "density_back_scale": ('CURVE', np.full(4, -2.0))})
     look = obj.hair_look
     look.melanin_redness = 0.2
     m = look.attribute_maps.add()
     m.attribute, m.target, m.from_min, m.from_max, m.to_min, m.to_max = "paint", 'MELANIN', 0.0, 10.0, 0.1, 0.9
     w = look.attribute_maps.add()
     w.attribute, w.target, w.to_min, w.to_max = "paint", 'WIDTH', 1.0, 3.0
+    g = look.attribute_maps.add()
+    g.attribute, g.target, g.from_max, g.to_min, g.to_max = "paint", 'GLINT', 10.0, 0.0, 4.0
     missing = look.attribute_maps.add()
     missing.attribute, missing.target = "no_such_attribute", 'SHIFT'
     with warnings.catch_warnings(record=True) as caught:
@@ -205,3 +208,7 @@ def test_attribute_mappings_drive_strand_parameters(registered):
     np.testing.assert_allclose(geom.lobe[first, 1], (1.0, 3.0, 3.0, 3.0))   # width: 0 -> 1, >= 1 -> 3
     np.testing.assert_allclose(geom.lobe[:, 0], 1.0)                      # the missing shift attribute: no change
     np.testing.assert_allclose(geom.lobe[:, 2], 1.6, rtol=1e-6)           # built-in "ior" name, unmapped
+    np.testing.assert_allclose(geom.lobe[first, 3], (0.0, 0.5, 0.8, 1.0))   # eccentricity: 0 keeps, clamped >= 0.5
+    np.testing.assert_allclose(geom.scatter[first, 0], (0.0, 2.0, 4.0, 4.0))   # glint scale from the paint
+    np.testing.assert_allclose(geom.scatter[:, 1:3], 1.0)                 # caustic width, d_f: no change
+    np.testing.assert_allclose(geom.scatter[:, 3], 0.0)                   # a negative d_b scale is clamped to 0

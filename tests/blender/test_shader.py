@@ -3,12 +3,14 @@
 The shading pass is driven with G-buffers made in numpy (known tangents, axes and view directions per
 pixel), so these tests isolate the shader math from rasterisation (VALIDATION.md §3.4, §3.9).
 """
+import dataclasses
+
 import numpy as np
 import pytest
 import support
 
 from hair_lookdev.addon.gpu_util import ShaderCompileError, compile_shader
-from hair_lookdev.precompute import closed_form, envmap, ground_truth, srbf
+from hair_lookdev.precompute import closed_form, dual_scattering, envmap, ground_truth, srbf
 from hair_lookdev.precompute.params import DEG, LOBES, HairParams
 from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.srbf import SRBFLights
@@ -131,6 +133,42 @@ def test_per_pixel_absorption_override(renderer, tabs):
             ref = closed_form.shade(p, tabs, lights, u.reshape(-1, 3)[i:i + 1], v.reshape(-1, 3)[i:i + 1],
                                     wo.reshape(-1, 3)[i:i + 1], (t,))[t][0]
             np.testing.assert_allclose(got[i], ref, rtol=RTOL, atol=1e-6 * max(ref.max(), 1e-30))
+
+
+def test_per_pixel_eccentricity_glint_caustic_and_densities(renderer, tabs):
+    """Per-strand eccentricity (override), glint, caustic width and d_b scales reach the shader per pixel:
+    single scattering and multiple scattering (V = 1, n = 0: the local backscatter) against the twins run
+    with each pixel's parameters."""
+    rng = np.random.default_rng(6)
+    h, w = 6, 10
+    u, v, wo = random_gbuffer(rng, h, w)
+    lobe = np.zeros((h, w, 4), np.float32)
+    lobe[..., :2] = 1.0
+    lobe[..., 3] = np.where(rng.random((h, w)) < 0.2, 0.0, rng.uniform(0.5, 1.0, (h, w)))    # 0: the look's
+    scatter = np.ones((h, w, 4), np.float32)
+    scatter[..., 0] = rng.uniform(0.0, 3.0, (h, w))
+    scatter[..., 1] = rng.uniform(0.3, 2.0, (h, w))
+    scatter[..., 3] = rng.uniform(0.0, 1.2, (h, w))
+    lights = SRBFLights(np.array([[0.3, -0.5, 0.8], [-0.6, 0.2, 0.1]], np.float32) /
+                        np.linalg.norm([[0.3, -0.5, 0.8], [-0.6, 0.2, 0.1]], axis=1, keepdims=True).astype(np.float32),
+                        np.array([0.4, 0.15], np.float32), np.ones((2, 3), np.float32))
+    prm = HairParams(ecc=0.9)
+    renderer.set_lighting(prm, lights, multiple=True, shadows=False)
+    renderer.ms_half_rate = False
+    try:
+        images = renderer.shade_gbuffer(u, v, wo, lobe=lobe, scatter=scatter)
+    finally:
+        renderer.ms_half_rate = True
+    for i in range(0, h * w, 7):
+        lo, sc = lobe.reshape(-1, 4)[i], scatter.reshape(-1, 4)[i]
+        p = dataclasses.replace(prm, ecc=float(lo[3]) or prm.ecc, k_G=prm.k_G * float(sc[0]),
+                                w_c=prm.w_c * float(sc[1]), d_b=min(prm.d_b * float(sc[3]), 1.0))
+        frame = [a.reshape(-1, 3)[i:i + 1].astype(np.float64) for a in (u, v, wo)]
+        ref = dual_scattering.shade(p, tabs, lights, *frame, np.ones((1, 2)), np.zeros((1, 2)), shadows=False)
+        for t in LOBES + ("MS",):
+            got = images[t][..., :3].reshape(-1, 3)[i]
+            np.testing.assert_allclose(got, ref[t][0], rtol=2e-3, atol=1e-5 * max(float(ref[t].max()), 1e-30),
+                                       err_msg=f"{t} at pixel {i}")
 
 
 @pytest.fixture(scope="module")
