@@ -16,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-from ..precompute import tables as tables_mod
+from ..precompute import dual_scattering, tables as tables_mod
 from ..precompute.params import LOBES
 from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
 from .opacity_maps import Bounds, OpacityMaps, OpacityPasses, ShadowSettings
@@ -194,6 +194,9 @@ class HairRenderer:
         self._lighting = None           # (params, lights, lobes, multiple, shadows, directional) of the buffers
         self._batches = {}
         self._bounds = {}
+        self._strand_extremes = {}      # key -> (least absorption per channel, largest d_f and d_b scales)
+        self.ms_skipped = {}            # key -> ms_weight of the objects whose MS pass the last frame skipped
+        self._ms_weights = {}           # worst-case HairParams -> ms_weight
         self._versions = {}
         self._maps = {}
         self._targets = {}
@@ -336,6 +339,9 @@ class HairRenderer:
         self._batches[key] = None if len(tris) == 0 else gpu.types.GPUBatch(
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
         self._bounds[key] = Bounds.of(np.asarray(geom.positions, np.float64), np.asarray(geom.radius, np.float64))
+        overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
+        self._strand_extremes[key] = (overridden.min(axis=0) if len(overridden) else None,
+                                      *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)))
         self._versions[key] = self._versions.get(key, 0) + 1
         self.counters.batch_builds += 1
 
@@ -399,7 +405,27 @@ class HairRenderer:
             for name, tex in self._no_maps.items():
                 shader.uniform_sampler(name, tex)
 
-    def _shade(self, gbuffer, width, height, maps=None):
+    def multiple_needed(self, key=None) -> bool:
+        """Whether the groom ``key`` needs its multiple-scattering pass: dual_scattering.ms_weight of its
+        least absorbing strand and largest density scales is at least MS_OBJECT_SKIP (below it the MS layer
+        stays under 1 % of the single scattering: bench/results/ms_skip.md); skipped keys are listed in
+        ``ms_skipped`` with their weight."""
+        prm = self._lighting[0]
+        least, d_f, d_b = self._strand_extremes.get(key, (None, 1.0, 1.0))
+        worst = dataclasses.replace(prm, d_f=min(prm.d_f * d_f, 1.0), d_b=min(prm.d_b * d_b, 1.0),
+                                    sigma_a=tuple(np.minimum(prm.sigma(), least if least is not None else np.inf)))
+        if worst not in self._ms_weights:
+            if len(self._ms_weights) > 256:
+                self._ms_weights.clear()
+            self._ms_weights[worst] = dual_scattering.ms_weight(worst, self._tables)
+        weight = self._ms_weights[worst]
+        if weight < dual_scattering.MS_OBJECT_SKIP:
+            self.ms_skipped[key] = weight
+            return False
+        self.ms_skipped.pop(key, None)
+        return True
+
+    def _shade(self, gbuffer, width, height, maps=None, multiple=None):
         """Full-screen closed-form passes over G-buffer textures -> (framebuffer, R/TT/TRT/MS textures).
         With ``ms_half_rate`` multiple scattering runs first on 2x2 blocks and is upsampled."""
         if not self._ubos:
@@ -407,7 +433,8 @@ class HairRenderer:
         gpu = self._gpu
         gpu.state.depth_test_set('NONE')
         gpu.state.blend_set('NONE')
-        _, _, lobes, multiple, shadows, directional = self._lighting
+        _, _, lobes, lit_multiple, shadows, directional = self._lighting
+        multiple = lit_multiple if multiple is None else multiple
         if self.segment_cap not in SEGMENT_CAP_BITS:
             raise ValueError(f"segment cap {self.segment_cap!r} must be one of 8, 4, 2 (the quality setting)")
         common = ((SHADOWS_BIT if shadows else 0) | (MAPS_BIT if maps is not None else 0) |
@@ -502,8 +529,9 @@ class HairRenderer:
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
         multiple, shadows = self._lighting[3:5] if self._lighting is not None else (False, False)
+        multiple = multiple and self.multiple_needed(key)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
-        return self._shade(tuple(gbuffer) + (coverage,), width, height, maps)
+        return self._shade(tuple(gbuffer) + (coverage,), width, height, maps, multiple)
 
     def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:
         """Blend R, TT, TRT, MS textures (times per-output gains) over the bound framebuffer (the viewport)."""

@@ -85,6 +85,10 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         col.prop(look, "density_back")
         col.prop(look, "gain_MS")
         col.prop(look, "ms_half_rate")
+        renderer = viewport.STATE.renderer
+        if renderer is not None and context.object.name in renderer.ms_skipped:
+            col.label(text=f"multiple scattering skipped: negligible here (weight "
+                           f"{renderer.ms_skipped[context.object.name]:.4f})", icon='INFO')
         col = layout.column(align=True)
         col.active = look.use_multiple or look.use_shadows
         col.prop(look, "shadow_map_size")

@@ -29,6 +29,8 @@ KAPPA_MIN = 1e-30          # a uniform lobe (kappa = 0) has an infinite width
 V_SKIP = 1e-3              # §5.5: no single scattering from a light with V_j below this
 WEIGHT_REL = 1e-3          # channels weighing less than this share of the largest skip the MS integrals
 MS_SKIP = 1e-3             # local or forward-scattered terms weighing less than this are not evaluated (0)
+MS_OBJECT_SKIP = 0.003     # an object's MS pass is skipped below this ms_weight: half the largest weight whose
+                           # MS stayed under 1 % of the single scattering (bench/results/ms_skip.md)
 SHARED_WINDOW = 4.0        # channels share quadrature nodes while their union is at most this x the widest
 
 
@@ -218,6 +220,19 @@ def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visi
     local_weight = np.asarray(direct) * prm.d_b * np.max(avg.A_b, axis=-1)
     return (np.where(local_weight[..., None] > MS_SKIP, local, 0.0)
             + np.where(np.max(carried, axis=-1, keepdims=True) > MS_SKIP, carried * scattered, 0.0))
+
+
+def ms_weight(prm, tables, sigma_a=None, n_theta=33):
+    """The largest weight multiple scattering can have for this hair: max over theta and channels of
+    d_f a_f (what the global term carries) and d_b A_b (the local term), per strand absorption ``sigma_a``
+    (P, 3) or the look's.  Below MS_OBJECT_SKIP the object's MS pass is not run (bench/bench_ms_skip.py
+    measures the MS/SS ratio it leaves out)."""
+    theta = np.linspace(-0.5 * math.pi, 0.5 * math.pi, n_theta)
+    sig = np.asarray(prm.sigma_a if sigma_a is None else sigma_a, np.float64).reshape(-1, 3)
+    sig = np.unique(sig, axis=0)[:, None, :]                             # (S, 1, 3) against theta (T,)
+    th = np.broadcast_to(theta, (len(sig), n_theta))
+    avg = dual_averages({t: lobe_attenuations(t, prm, tables, th, sig) for t in LOBES}, prm)
+    return float(max(np.max(prm.d_f * avg.a_f), np.max(prm.d_b * avg.A_b)))
 
 
 def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multiple=True, shadows=True,

@@ -222,6 +222,28 @@ def test_multiple_scattering_brightens_light_hair_much_more_than_dark(small_maps
     assert ratios[0.1] > 0.5 and ratios[5.0] < 0.15 and ratios[0.1] > 5 * ratios[5.0]
 
 
+def test_negligible_multiple_scattering_skips_the_objects_pass(small_maps, monkeypatch):
+    """Light hair with densities 0.003: ms_weight is under MS_OBJECT_SKIP, the MS pass is not run (the
+    layer is 0) and, forced to run, it gives under 1 % of the single scattering; at 0.7 it runs."""
+    r = small_maps
+    vp, eye, pf = head_scene(r)
+    sigma = (0.1, 0.15, 0.3)
+    r.set_lighting(HairParams(sigma_a=sigma, d_f=0.003, d_b=0.003), THREE_LIGHTS)
+    img = r.render(vp, eye, 48, 48, pf, key="head")
+    assert 0.0 < r.ms_skipped["head"] < dual_scattering.MS_OBJECT_SKIP
+    assert np.all(img["MS"][..., :3] == 0.0)
+    monkeypatch.setattr(dual_scattering, "MS_OBJECT_SKIP", 0.0)
+    forced = r.render(vp, eye, 48, 48, pf, key="head")
+    assert "head" not in r.ms_skipped
+    mask = forced["R"][..., 3] > 0.5
+    share = forced["MS"][mask, :3].mean() / sum(forced[t][mask, :3].mean() for t in LOBES)
+    print(f"MS / SS when forced at densities 0.003: {share:.5f}")
+    assert share < 0.01
+    monkeypatch.undo()
+    r.set_lighting(HairParams(sigma_a=sigma), THREE_LIGHTS)
+    assert r.render(vp, eye, 48, 48, pf, key="head")["MS"][..., :3].max() > 0.0 and "head" not in r.ms_skipped
+
+
 @pytest.mark.parametrize("d_f,d_b", list(itertools.product((0.0, 1.0), (0.0, 1.0))))
 def test_gpu_radiance_is_finite_and_non_negative(small_maps, d_f, d_b):
     """Density factors at their limits, hair counts up to hundreds (a dense slab, thick strands)."""

@@ -183,3 +183,17 @@ def test_painting_a_mapped_attribute_re_extracts_only_that_groom(lookdev_scene):
     hair.data.update_tag()
     draw(scene, True)
     assert viewport.STATE.renderer.counters.batch_builds == builds + 1
+
+
+def test_the_panel_says_when_an_objects_multiple_scattering_is_skipped(lookdev_scene):
+    from test_addon import draw_panel
+    scene, hair = lookdev_scene
+    hair.hair_look.enabled = True
+    hair.hair_look.density_front = hair.hair_look.density_back = 0.001
+    draw(scene, True)
+    assert hair.name in viewport.STATE.renderer.ms_skipped
+    assert any("multiple scattering skipped" in text for kind, text in draw_panel(hair) if kind == "label")
+    hair.hair_look.density_front = hair.hair_look.density_back = 0.7
+    draw(scene, True)
+    assert hair.name not in viewport.STATE.renderer.ms_skipped
+    assert not any("multiple scattering skipped" in text for kind, text in draw_panel(hair) if kind == "label")
