@@ -38,6 +38,7 @@ class GeometryTooLarge(ValueError):
     """A groom whose buffers would exceed the geometry budget; checked before anything is read or uploaded."""
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
 MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT, DIRECTIONAL_BIT = 8, 16, 32, 64, 128   # SHADE_FLAGS bits
+ECCENTRIC_BIT = 1024                            # eta*(phi_h) of elliptical fibres; without it eta* = eta
 SEGMENT_CAP_BITS = {8: 0, 4: 256, 2: 512}       # the quality setting: most single-scattering segments
 OUTPUTS = LOBES + ("MS",)
 # G-buffer: tangent (w: 1 + d_b scale, > 0 marks hair), major axis (w: glint scale), view (w: caustic width
@@ -185,6 +186,7 @@ class HairRenderer:
         self.cull_fraction = cull_fraction
         self.segment_cap = segment_cap  # quality: most quadrature segments of R, TT, TRT (8, 4 or 2)
         self.light_report = None
+        self.last_flags = None          # SHADE_FLAGS of the last shading pass (which variant ran)
         self._textures = {name: rgba_texture(t["array"]) for name, t in self._tables.texture_layout().items()}
         self._no_maps = {name: gpu.types.GPUTexture((1, 1), format='R32F' if name == "om_depth" else 'RGBA32F')
                          for name in OPACITY}
@@ -194,7 +196,8 @@ class HairRenderer:
         self._lighting = None           # (params, lights, lobes, multiple, shadows, directional) of the buffers
         self._batches = {}
         self._bounds = {}
-        self._strand_extremes = {}      # key -> (least absorption per channel, largest d_f and d_b scales)
+        self._strand_extremes = {}      # key -> (least absorption per channel, largest d_f and d_b scales,
+                                        #         whether a strand is elliptical)
         self.ms_skipped = {}            # key -> ms_weight of the objects whose MS pass the last frame skipped
         self._ms_weights = {}           # worst-case HairParams -> ms_weight
         self._versions = {}
@@ -341,7 +344,8 @@ class HairRenderer:
         self._bounds[key] = Bounds.of(np.asarray(geom.positions, np.float64), np.asarray(geom.radius, np.float64))
         overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
         self._strand_extremes[key] = (overridden.min(axis=0) if len(overridden) else None,
-                                      *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)))
+                                      *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)),
+                                      bool(np.any((geom.lobe[:, 3] > 0.0) & (geom.lobe[:, 3] < 1.0))))
         self._versions[key] = self._versions.get(key, 0) + 1
         self.counters.batch_builds += 1
 
@@ -411,7 +415,7 @@ class HairRenderer:
         stays under 1 % of the single scattering: bench/results/ms_skip.md); skipped keys are listed in
         ``ms_skipped`` with their weight."""
         prm = self._lighting[0]
-        least, d_f, d_b = self._strand_extremes.get(key, (None, 1.0, 1.0))
+        least, d_f, d_b, _ = self._strand_extremes.get(key, (None, 1.0, 1.0, False))
         worst = dataclasses.replace(prm, d_f=min(prm.d_f * d_f, 1.0), d_b=min(prm.d_b * d_b, 1.0),
                                     sigma_a=tuple(np.minimum(prm.sigma(), least if least is not None else np.inf)))
         if worst not in self._ms_weights:
@@ -425,7 +429,7 @@ class HairRenderer:
         self.ms_skipped.pop(key, None)
         return True
 
-    def _shade(self, gbuffer, width, height, maps=None, multiple=None):
+    def _shade(self, gbuffer, width, height, maps=None, multiple=None, eccentric=True):
         """Full-screen closed-form passes over G-buffer textures -> (framebuffer, R/TT/TRT/MS textures).
         With ``ms_half_rate`` multiple scattering runs first on 2x2 blocks and is upsampled."""
         if not self._ubos:
@@ -438,7 +442,7 @@ class HairRenderer:
         if self.segment_cap not in SEGMENT_CAP_BITS:
             raise ValueError(f"segment cap {self.segment_cap!r} must be one of 8, 4, 2 (the quality setting)")
         common = ((SHADOWS_BIT if shadows else 0) | (MAPS_BIT if maps is not None else 0) |
-                  (DIRECTIONAL_BIT if directional else 0))
+                  (DIRECTIONAL_BIT if directional else 0) | (ECCENTRIC_BIT if eccentric else 0))
         flags = (sum(LOBE_BITS[t] for t in lobes) | common | (MULTIPLE_BIT if multiple else 0) |
                  SEGMENT_CAP_BITS[self.segment_cap])
         ms_half = None
@@ -448,7 +452,7 @@ class HairRenderer:
             with fb.bind():
                 gpu.state.viewport_set(0, 0, hw, hh)
                 fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-                shader = self._variant("ms_half_frag.glsl", common | MULTIPLE_BIT)
+                shader = self._variant("ms_half_frag.glsl", (common & ~ECCENTRIC_BIT) | MULTIPLE_BIT)
                 self._bind_shading(shader, gbuffer, maps)
                 self._fullscreen.draw(shader)
             flags = (flags & ~MULTIPLE_BIT) | UPSAMPLE_BIT
@@ -457,6 +461,7 @@ class HairRenderer:
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
             shader = self._variant("shade_frag.glsl", flags)
+            self.last_flags = flags
             for chunk in range(len(self._ubos)):          # later chunks add their lights' colour
                 gpu.state.blend_set('ADDITIVE_PREMULT' if chunk else 'NONE')
                 self._bind_shading(shader, gbuffer, maps, chunk)
@@ -531,7 +536,8 @@ class HairRenderer:
         multiple, shadows = self._lighting[3:5] if self._lighting is not None else (False, False)
         multiple = multiple and self.multiple_needed(key)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
-        return self._shade(tuple(gbuffer) + (coverage,), width, height, maps, multiple)
+        eccentric = self._lighting[0].ecc != 1.0 or self._strand_extremes.get(key, (None, 1.0, 1.0, False))[3]
+        return self._shade(tuple(gbuffer) + (coverage,), width, height, maps, multiple, eccentric)
 
     def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:
         """Blend R, TT, TRT, MS textures (times per-output gains) over the bound framebuffer (the viewport)."""

@@ -212,6 +212,13 @@ vec3 lobe_integrand(int lobe, HairParams prm, float x, float theta_o, float thet
   return inner * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
 }
 
+/* §2.8: eta*(phi_h) at phi_h = (phi_j + phi_o) / 2; a variant without ECCENTRIC (bit 1024: no
+ * elliptical strand in the frame) uses eta, which eta* equals for a = 1 */
+float eccentric_eta(HairParams prm, float phi_o, float phi_j)
+{
+  return ((SHADE_FLAGS & 1024) != 0) ? eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o)) : prm.eta;
+}
+
 /* §5.4 steps 2-5: S_{j,t} of one lobe under one unit-amplitude SRBF, at most SEGMENT_CAP segments (the
  * quality setting, a compile-time constant of the variant) */
 vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float theta_j, float phi_j,
@@ -224,7 +231,7 @@ vec3 shade_lobe_srbf(int lobe, HairParams prm, float theta_o, float phi_o, float
   if (lp.x < LOG_B_MIN || !(win.y > win.x)) {
     return vec3(0.0);
   }
-  float eta_s = eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o));
+  float eta_s = eccentric_eta(prm, phi_o, phi_j);
   int n = int(win.z);
   int stride = MAX_SEGMENTS / n;
   bool wide = lp.w > 0.5;
@@ -250,7 +257,7 @@ vec3 shade_lobe_directional(int lobe, HairParams prm, float theta_o, float phi_o
   float d = theta_j - (2.0 * prm.alpha[lobe] - theta_o);
   float m = prm.s_M * exp(-d * d / (8.0 * beta * beta)) / (SQRT_2PI * beta);
   float theta_d = 0.5 * (theta_o - theta_j);
-  float eta_s = eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o));
+  float eta_s = eccentric_eta(prm, phi_o, phi_j);
   vec3 inner = lobe_inner(lobe, prm, theta_d, phi_o, phi_j, KAPPA_POINT, eta_s) / circ_integral_kappa(KAPPA_POINT);
   float cd = max(cos(theta_d), COS_MIN);
   return m * cos(theta_j) / (cd * cd) * inner;

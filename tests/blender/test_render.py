@@ -213,3 +213,21 @@ def test_zero_radius_is_drawn_at_hair_width_with_a_warning(clean_scene):
     bad = np.r_[0:8, 9]
     assert geom.n_curves == 2 and np.all(geom.radius[bad] == np.float32(extract.DEFAULT_RADIUS))
     assert np.all(np.delete(geom.radius, bad) == np.float32(0.01))
+
+
+def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer):
+    """No elliptical strand in the frame (a = 1, no per-strand eccentricity): the shading variant has no
+    eta*(phi_h) code; an eccentric look or one eccentric strand switches it on."""
+    from hair_lookdev.addon.renderer import ECCENTRIC_BIT
+    pos, offsets, radius = groom.straight_groom(50)
+    round_fibres = extract.hair_geometry(pos, offsets, radius * 20)
+    vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 16)
+    for ecc, per_strand, expected in ((1.0, None, 0), (0.85, None, ECCENTRIC_BIT), (1.0, 0.7, ECCENTRIC_BIT)):
+        geom = round_fibres
+        if per_strand is not None:
+            geom.lobe[::16, 3] = per_strand
+        renderer.set_geometry(geom, key="ecc")
+        renderer.set_lighting(HairParams(ecc=ecc), LIGHTS, multiple=False, shadows=False)
+        renderer.render(vp, eye, 16, 16, pf, key="ecc")
+        assert renderer.last_flags & ECCENTRIC_BIT == expected, (ecc, per_strand)
+    renderer.drop_geometry("ecc")
