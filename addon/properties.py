@@ -156,6 +156,12 @@ class HairLookSettings(bpy.types.PropertyGroup):
                 + note) for key, n, note in QUALITY_SEGMENTS],
         description="Quadrature nodes of the closed form's longitudinal integral (single scattering); "
                     "multiple scattering keeps its full rule")
+    thin_far_hair: bpy.props.BoolProperty(
+        name="Thin Far Hair", default=False, update=_redraw,
+        description="In the viewport, draw a far groom from every 2nd or 4th strand, each counting for the "
+                    "strands left out, where many strands share a pixel: measured 45 % less frame time for "
+                    "6.7 % pixel RMSE at 6x the demo distance (bench/results/lod.md); batch renders draw "
+                    "every strand")
     light_cull: bpy.props.FloatProperty(
         name="Light Culling", default=0.01, min=0.0, max=0.5, soft_max=0.1, subtype='FACTOR', update=_redraw,
         description="Drop the weakest SRBF lights holding this share of the environment's power (the "

@@ -13,6 +13,7 @@ is a buffer update and a redraw; geometry is uploaded once per groom change.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -26,6 +27,8 @@ MAX_LIGHTS = 128
 VERTEX_ATTRIBUTES = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1), ("a_sigma", 4),
                      ("a_lobe", 4), ("a_scatter", 4))    # the ribbon vertex format (float32 components)
 VERTEX_FLOATS = sum(n for _, n in VERTEX_ATTRIBUTES)
+LOD_STRIDES = (4, 2)               # far hair: every k-th strand, k times its optical depth ("Thin Far Hair")
+LOD_STRANDS_PER_PIXEL = 8.0        # ... while k x this many strands (estimated) share a pixel (bench/results/lod.md)
 GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 4.5M points)
 
 
@@ -196,6 +199,10 @@ class HairRenderer:
         self._lighting = None           # (params, lights, lobes, multiple, shadows, directional) of the buffers
         self._batches = {}
         self._bounds = {}
+        self._lod_batches = {}          # key -> {k: batch of every k-th strand}
+        self._n_curves = {}
+        self.thin_far_hair = False      # draw far hair from every k-th strand (LOD_STRIDES)
+        self.last_stride = 1            # the strand stride of the last frame
         self._strand_extremes = {}      # key -> (least absorption per channel, largest d_f and d_b scales,
                                         #         whether a strand is elliptical)
         self.ms_skipped = {}            # key -> ms_weight of the objects whose MS pass the last frame skipped
@@ -338,20 +345,26 @@ class HairRenderer:
         vbo.attr_fill("a_sigma", doubled(geom.sigma))
         vbo.attr_fill("a_lobe", doubled(geom.lobe))
         vbo.attr_fill("a_scatter", doubled(geom.scatter))
-        tris = _ribbon_indices(np.asarray(geom.offsets, np.int64))
+        offsets = np.asarray(geom.offsets, np.int64)
+        tris = _ribbon_indices(offsets)
         self._batches[key] = None if len(tris) == 0 else gpu.types.GPUBatch(
             type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(type='TRIS', seq=tris))
+        curve_of_tri = np.repeat(np.repeat(np.arange(len(offsets) - 1), np.maximum(np.diff(offsets) - 1, 0)), 2)
+        self._lod_batches[key] = {k: gpu.types.GPUBatch(type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(
+            type='TRIS', seq=tris[curve_of_tri % k == 0])) for k in LOD_STRIDES if np.any(curve_of_tri % k == 0)}
         self._bounds[key] = Bounds.of(np.asarray(geom.positions, np.float64), np.asarray(geom.radius, np.float64))
         overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
         self._strand_extremes[key] = (overridden.min(axis=0) if len(overridden) else None,
                                       *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)),
                                       bool(np.any((geom.lobe[:, 3] > 0.0) & (geom.lobe[:, 3] < 1.0))))
         self._versions[key] = self._versions.get(key, 0) + 1
+        self._n_curves[key] = geom.n_curves
         self.counters.batch_builds += 1
 
     def drop_geometry(self, key) -> None:
         """Forget a groom (object deleted or look disabled) and its opacity maps."""
         self._batches.pop(key, None)
+        self._lod_batches.pop(key, None)
         self._bounds.pop(key, None)
         self._maps.pop(key, None)
 
@@ -477,13 +490,29 @@ class HairRenderer:
         with fb.bind():
             return {t: read_rgba(fb, width, height, slot)[::-1] for slot, t in enumerate(OUTPUTS)}
 
-    def _draw_ribbons(self, shader, batch, view_proj, eye, pixel_factor):
-        """view_proj as the column-major list uniform_float takes."""
+    def _draw_ribbons(self, shader, batch, view_proj, eye, pixel_factor, stride=1):
+        """view_proj as the column-major list uniform_float takes; ``stride`` scales the optical depth of a
+        batch of every stride-th strand."""
         shader.bind()
         shader.uniform_float("u_view_proj", view_proj)
         shader.uniform_float("u_eye", [float(x) for x in eye])
-        shader.uniform_float("u_pixel", [float(pixel_factor), 0.0, 0.0, 0.0])
+        shader.uniform_float("u_pixel", [float(pixel_factor), float(stride), 0.0, 0.0])
         batch.draw(shader)
+
+    def strand_stride(self, key, eye, pixel_factor):
+        """With ``thin_far_hair``: the largest k of LOD_STRIDES with k x LOD_STRANDS_PER_PIXEL strands per
+        pixel, estimated as the strand count over the area of the groom's bounding disc in pixels (half of
+        it covered); else 1."""
+        bounds = self._bounds.get(key)
+        if not self.thin_far_hair or bounds is None:
+            return 1
+        centre = np.asarray(bounds.centre)
+        depth = float(np.linalg.norm(np.asarray(eye[:3]) - centre)) if eye[3] > 0.5 else 1.0
+        pixel = 2.0 * pixel_factor * max(depth, 1e-6)                  # world size of a pixel at the groom
+        covered = 0.5 * math.pi * (bounds.radius / pixel) ** 2
+        per_pixel = self._n_curves.get(key, 0) / max(covered, 1.0)
+        return next((k for k in LOD_STRIDES if k in self._lod_batches.get(key, {})
+                     and per_pixel >= k * LOD_STRANDS_PER_PIXEL), 1)
 
     def render(self, view_proj, eye, width, height, pixel_factor, key=None):
         """Render the groom ``key``: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
@@ -518,19 +547,22 @@ class HairRenderer:
                 self._occluder_shader.bind()
                 self._occluder_shader.uniform_float("u_view_proj", view_proj)
                 self._occluders.draw(self._occluder_shader)
+        self.last_stride = self.strand_stride(key, eye, pixel_factor) if batch is not None else 1
+        if self.last_stride > 1:
+            batch = self._lod_batches[key][self.last_stride]
         if batch is not None:
             with cov_fb.bind():                 # summed optical depth of every strand before the occluders
                 gpu.state.viewport_set(0, 0, width, height)
                 gpu.state.depth_test_set('LESS_EQUAL')
                 gpu.state.depth_mask_set(False)
                 gpu.state.blend_set('ADDITIVE_PREMULT')
-                self._draw_ribbons(self._coverage_shader, batch, view_proj, eye, pixel_factor)
+                self._draw_ribbons(self._coverage_shader, batch, view_proj, eye, pixel_factor, self.last_stride)
             with fb.bind():                     # nearest strand per pixel
                 gpu.state.viewport_set(0, 0, width, height)
                 gpu.state.depth_test_set('LESS_EQUAL')
                 gpu.state.depth_mask_set(True)
                 gpu.state.blend_set('NONE')
-                self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor)
+                self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor, self.last_stride)
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
         multiple, shadows = self._lighting[3:5] if self._lighting is not None else (False, False)

@@ -104,6 +104,7 @@ class HAIRLOOK_PT_panel(bpy.types.Panel):
         col.prop(look, "fit_target")
         col.prop(look, "light_cull")
         col.prop(look, "quality")
+        col.prop(look, "thin_far_hair")
         layout.operator("hair_look.refit")
         fitted = viewport.STATE.lights.get(context.object.name)
         if fitted is not None:

@@ -122,6 +122,7 @@ def sync_object(obj, scene, depsgraph):
     renderer.ms_half_rate = look.ms_half_rate
     renderer.cull_fraction = look.light_cull
     renderer.segment_cap = look.segment_cap()
+    renderer.thin_far_hair = look.thin_far_hair
     if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
         renderer.set_lighting(lighting[0], lights, lighting[2], lighting[3], lighting[4])
         STATE.lighting[obj.name] = lighting

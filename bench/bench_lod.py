@@ -1,7 +1,8 @@
 """Screen-size adaptivity, measured (issue 6): drawing every k-th strand of the 50k demo groom with k
 times the radius (the same expected optical depth for strands thinner than a pixel) as the camera
-backs away, against all strands: frame time and per-pixel relative RMSE of the beauty (single
-scattering, 40 forest lights, 512 px).  The quadrature nodes are not a screen-size knob: the shading
+backs away, against all strands, and the Thin Far Hair setting (its own stride rule, every k-th
+strand counting k times): frame time and per-pixel relative RMSE of the beauty (single scattering, 40
+forest lights, 512 px).  The quadrature nodes are not a screen-size knob: the shading
 cost follows covered pixels, so far hair is already cheap there.  Writes bench/results/lod.md.
 Usage: bench_lod.py [--quick]
 """
@@ -51,6 +52,17 @@ def main(quick=False):
             rows.append((distance, int(mask.sum()), f"{strands / mask.sum():.1f}", k, f"{seconds:.2f}",
                          f"{seconds / t_ref:.2f}", f"{err:.3f}"))
             print(rows[-1], flush=True)
+        renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="lod")
+        renderer.thin_far_hair = True                 # the setting: its own stride rule, optical depth x k
+        renderer.render(view[0], view[1], size, size, view[2], key="lod")
+        t0 = time.perf_counter()
+        img = beauty(renderer.render(view[0], view[1], size, size, view[2], key="lod"))
+        seconds = time.perf_counter() - t0
+        renderer.thin_far_hair = False
+        err = float(np.sqrt(np.mean(np.square(img[mask] - ref[mask]))) / np.mean(ref[mask, :3]))
+        rows.append((distance, int(mask.sum()), f"{strands / mask.sum():.1f}",
+                     f"Thin Far Hair: {renderer.last_stride}", f"{seconds:.2f}", f"{seconds / t_ref:.2f}", f"{err:.3f}"))
+        print(rows[-1], flush=True)
     header = ("distance", "hair pixels", "strands per pixel", "every k-th strand", "frame s", "time ratio",
               "rel RMSE")
     common.save_text("lod.md", f"# Strand decimation against distance ({strands} strands, {size} px)\n\n"

@@ -231,3 +231,30 @@ def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer
         renderer.render(vp, eye, 16, 16, pf, key="ecc")
         assert renderer.last_flags & ECCENTRIC_BIT == expected, (ecc, per_strand)
     renderer.drop_geometry("ecc")
+
+
+def test_thin_far_hair_draws_every_kth_strand_only_far_away(clean_scene, renderer):
+    """Thin Far Hair: at the demo distance every strand is drawn; at 3x it, where many strands share a
+    pixel, every 4th strand counts four times: alpha and mean colour stay within a few percent of all
+    strands (beauty over hair pixels)."""
+    from hair_lookdev.addon.renderer import beauty
+    pos, offsets, radius = groom.head_groom(6000, points=8)
+    renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="far")
+    renderer.set_lighting(HairParams(sigma_a=(0.15, 0.25, 0.45)), LIGHTS, multiple=False, shadows=False)
+    proj = extract.perspective(2.0 * np.arctan(18.0 / 50.0), 1.0, 0.05, 20.0)
+    images = {}
+    for distance in (1.0, 3.0):
+        view = extract.view_from_matrices(extract.look_at(np.array([0.62, 0.62, 0.12]) * distance,
+                                                          (0.0, 0.0, -0.06)), proj, 64)
+        for thin in (False, True):
+            renderer.thin_far_hair = thin
+            images[distance, thin] = beauty(renderer.render(view[0], view[1], 64, 64, view[2], key="far"))
+            images[distance, thin, "stride"] = renderer.last_stride
+    renderer.thin_far_hair = False
+    assert images[1.0, True, "stride"] == 1 and images[3.0, False, "stride"] == 1
+    assert images[3.0, True, "stride"] == 4
+    full, thin = images[3.0, False], images[3.0, True]
+    mask = full[..., 3] > 0.05
+    np.testing.assert_allclose(thin[mask, 3].mean(), full[mask, 3].mean(), rtol=0.05)
+    np.testing.assert_allclose(thin[mask, :3].mean(axis=0), full[mask, :3].mean(axis=0), rtol=0.1)
+    renderer.drop_geometry("far")
