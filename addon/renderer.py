@@ -363,10 +363,9 @@ class HairRenderer:
 
     def drop_geometry(self, key) -> None:
         """Forget a groom (object deleted or look disabled) and its opacity maps."""
-        self._batches.pop(key, None)
-        self._lod_batches.pop(key, None)
-        self._bounds.pop(key, None)
-        self._maps.pop(key, None)
+        for table in (self._batches, self._lod_batches, self._bounds, self._maps, self._strand_extremes,
+                      self._n_curves, self.ms_skipped):
+            table.pop(key, None)
 
     def opacity_maps(self, key=None):
         """The groom's opacity maps for the current lights, rebuilt when stale; None without a groom."""
@@ -565,10 +564,12 @@ class HairRenderer:
                 self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor, self.last_stride)
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
-        multiple, shadows = self._lighting[3:5] if self._lighting is not None else (False, False)
+        if self._lighting is None:
+            raise RuntimeError("set_lighting() must be called before rendering")
+        prm, _, _, multiple, shadows, _ = self._lighting
         multiple = multiple and self.multiple_needed(key)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
-        eccentric = self._lighting[0].ecc != 1.0 or self._strand_extremes.get(key, (None, 1.0, 1.0, False))[3]
+        eccentric = prm.ecc != 1.0 or self._strand_extremes.get(key, (None, 1.0, 1.0, False))[3]
         return self._shade(tuple(gbuffer) + (coverage,), width, height, maps, multiple, eccentric)
 
     def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:
