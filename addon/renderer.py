@@ -379,6 +379,7 @@ class HairRenderer:
         if maps is None:
             maps = self._maps[key] = OpacityMaps(self._opacity_passes)
         if maps.key != state:
+            self._neutral_state()
             maps.build(batch, self._bounds[key], lights, self.shadow_settings, self._fullscreen)
             maps.key = state
             self.counters.shadow_builds += 1
@@ -405,6 +406,16 @@ class HairRenderer:
             fb = gpu.types.GPUFrameBuffer(depth_slot=depth_tex, color_slots=colours)
             self._targets[k] = (fb, colours, depth_tex)
         return self._targets[k]
+
+    def _neutral_state(self):
+        """The fixed-function state every pass assumes, whatever the caller left set (Blender's viewport,
+        another add-on, a render engine): no face culling, every colour channel written, no scissor.
+        Inherited front-face culling or an alpha write mask leaves the frame empty, back-face culling
+        drops half the ribbons (tests/blender/test_render.py)."""
+        gpu = self._gpu
+        gpu.state.face_culling_set('NONE')
+        gpu.state.color_mask_set(True, True, True, True)
+        gpu.state.scissor_test_set(False)
 
     def _bind_shading(self, shader, gbuffer, maps, chunk=0):
         """Uniform buffers, tables, G-buffer and opacity maps (or stand-ins) of a shading pass."""
@@ -447,6 +458,7 @@ class HairRenderer:
         if not self._ubos:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
+        self._neutral_state()
         gpu.state.depth_test_set('NONE')
         gpu.state.blend_set('NONE')
         _, _, lobes, lit_multiple, shadows, directional = self._lighting
@@ -524,6 +536,7 @@ class HairRenderer:
         """The passes of ``render`` without the read-back: (framebuffer, (R, TT, TRT, MS) textures).
         ``scene_depth`` (an R32F texture of the viewport's depth) hides the hair behind the scene."""
         gpu = self._gpu
+        self._neutral_state()
         batch = self._batches.get(key)
         view_proj = np.asarray(view_proj, np.float32).T.ravel().tolist()      # column-major for the GPU
         fb, gbuffer, depth = self._target("gbuffer", width, height, len(GBUFFER) - 1, True)
@@ -576,6 +589,7 @@ class HairRenderer:
         """Blend R, TT, TRT, MS textures (times per-output gains) over the bound framebuffer (the viewport)."""
         gpu = self._gpu
         shader = self._composite_shader
+        self._neutral_state()
         gpu.state.blend_set('ALPHA_PREMULT')
         gpu.state.depth_test_set('NONE')
         shader.bind()

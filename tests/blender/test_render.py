@@ -258,3 +258,33 @@ def test_thin_far_hair_draws_every_kth_strand_only_far_away(clean_scene, rendere
     np.testing.assert_allclose(thin[mask, 3].mean(), full[mask, 3].mean(), rtol=0.05)
     np.testing.assert_allclose(thin[mask, :3].mean(axis=0), full[mask, :3].mean(axis=0), rtol=0.1)
     renderer.drop_geometry("far")
+
+
+@pytest.mark.parametrize("inherited", ["cull front", "cull back", "no alpha writes", "scissor"])
+def test_state_left_by_the_caller_does_not_change_the_frame(clean_scene, renderer, inherited):
+    """Fixed-function state set before a render (by Blender's viewport, another add-on or a render engine)
+    does not leak into the passes: inherited front-face culling or an alpha write mask used to give an
+    empty frame, back-face culling a different one."""
+    import gpu
+    pos, offsets, radius = groom.head_groom(800, points=8)
+    renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="state")
+    renderer.set_lighting(HairParams(), LIGHTS, multiple=True, shadows=True)
+    view = extract.view_from_matrices(extract.look_at((0.0, -0.9, 0.0), (0.0, 0.0, -0.05)),
+                                      extract.perspective(0.7, 1.0, 0.05, 10.0), 32)
+    clean = renderer.render(*view[:2], 32, 32, view[2], key="state")
+    setup = {"cull front": lambda: gpu.state.face_culling_set('FRONT'),
+             "cull back": lambda: gpu.state.face_culling_set('BACK'),
+             "no alpha writes": lambda: gpu.state.color_mask_set(True, True, True, False),
+             "scissor": lambda: (gpu.state.scissor_set(0, 0, 4, 4), gpu.state.scissor_test_set(True))}
+    renderer.drop_geometry("state")                    # the opacity maps are rebuilt under the state too
+    renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="state")
+    setup[inherited]()
+    try:
+        again = renderer.render(*view[:2], 32, 32, view[2], key="state")
+    finally:
+        gpu.state.face_culling_set('NONE')
+        gpu.state.color_mask_set(True, True, True, True)
+        gpu.state.scissor_test_set(False)
+    for t in clean:
+        np.testing.assert_array_equal(again[t], clean[t], err_msg=t)
+    renderer.drop_geometry("state")
