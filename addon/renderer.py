@@ -181,6 +181,7 @@ class HairRenderer:
                                                           ("u_r", "u_tt", "u_trt", "u_ms"), ("u_lobes",),
                                                           ("o_color",))
         self._occluders = None
+        self._resting_shader = gpu.shader.from_builtin('UNIFORM_COLOR')
         self._opacity_passes = OpacityPasses(self._compile, MAX_LIGHTS)
         self._variants = {}             # the default look's two passes, compiled now so GLSL errors show at once
         self._variant("ms_half_frag.glsl", MULTIPLE_BIT | SHADOWS_BIT | MAPS_BIT)
@@ -381,6 +382,7 @@ class HairRenderer:
         if maps.key != state:
             self._neutral_state()
             maps.build(batch, self._bounds[key], lights, self.shadow_settings, self._fullscreen)
+            self._park()
             maps.key = state
             self.counters.shadow_builds += 1
         return maps
@@ -408,14 +410,23 @@ class HairRenderer:
         return self._targets[k]
 
     def _neutral_state(self):
-        """The fixed-function state every pass assumes, whatever the caller left set (Blender's viewport,
-        another add-on, a render engine): no face culling, every colour channel written, no scissor.
-        Inherited front-face culling or an alpha write mask leaves the frame empty, back-face culling
-        drops half the ribbons (tests/blender/test_render.py)."""
+        """The state every pass assumes, whatever the caller left set (Blender's viewport, another add-on,
+        a render engine): no face culling, every colour channel written, no scissor (inherited front-face
+        culling or an alpha write mask leaves the frame empty, back-face culling drops half the ribbons),
+        and a live shader bound (``_park``)."""
         gpu = self._gpu
         gpu.state.face_culling_set('NONE')
         gpu.state.color_mask_set(True, True, True, True)
         gpu.state.scissor_test_set(False)
+        self._park()
+
+    def _park(self):
+        """Bind Blender's built-in UNIFORM_COLOR shader, which outlives every renderer.  Blender skips a
+        bind when the context's shader pointer equals the new one, and that pointer dangles after a bound
+        shader is freed: a new shader of ours allocated at the freed address then never got bound, and its
+        pass ran the freed program (empty frames in a third of the tries, tests/blender/test_render.py).
+        Parking before and after our passes means neither can happen."""
+        self._resting_shader.bind()
 
     def _bind_shading(self, shader, gbuffer, maps, chunk=0):
         """Uniform buffers, tables, G-buffer and opacity maps (or stand-ins) of a shading pass."""
@@ -493,6 +504,7 @@ class HairRenderer:
                     shader.uniform_sampler("u_ms_half", ms_half)
                 self._fullscreen.draw(shader)
             gpu.state.blend_set('NONE')
+        self._park()
         self.counters.frames += 1
         return fb, colours
 
@@ -598,6 +610,7 @@ class HairRenderer:
         shader.uniform_float("u_lobes", [float(g) for g in gains])
         self._fullscreen.draw(shader)
         gpu.state.blend_set('NONE')
+        self._park()
 
     def read_gbuffer(self, width, height):
         """The last frame's G-buffer at (width, height): {name without 'gb_': (H, W, 4)}, rows top-down."""

@@ -288,3 +288,31 @@ def test_state_left_by_the_caller_does_not_change_the_frame(clean_scene, rendere
     for t in clean:
         np.testing.assert_array_equal(again[t], clean[t], err_msg=t)
     renderer.drop_geometry("state")
+
+
+def test_a_renderer_freed_with_its_shader_bound_does_not_blank_the_next(tabs, gpu_context):
+    """Blender skips binding a shader whose address equals the context's (dangling) pointer to a freed,
+    still bound one: a new renderer's pass then ran the freed program.  Without parking the context on a
+    built-in shader this left 4 of 12 frames empty; now none."""
+    import gc
+    from hair_lookdev.addon.renderer import HairRenderer
+    pos, offsets, radius = groom.straight_groom(100)
+    geom = extract.hair_geometry(pos, offsets, radius * 20)
+    lights = SRBFLights(np.array([[0.0, -0.6, 0.8]]), np.array([0.4]), np.ones((1, 3)))
+    view = extract.view_from_matrices(extract.look_at((0.0, -0.6, 0.0), (0.0, 0.0, 0.0)),
+                                      extract.perspective(np.radians(30.0), 1.0, 0.1, 10.0), 32)
+    empty = 0
+    for _ in range(10):
+        old = HairRenderer(tabs)
+        old.set_geometry(geom)
+        old.set_lighting(HairParams(), lights, multiple=False, shadows=False)
+        old.render(view[0], view[1], 32, 32, view[2])
+        old._gbuffer_shader.bind()                    # what an interrupted frame or another caller leaves
+        del old
+        gc.collect()
+        new = HairRenderer(tabs)
+        new.set_geometry(geom)
+        new.set_lighting(HairParams(), lights, multiple=False, shadows=False)
+        empty += new.render(view[0], view[1], 32, 32, view[2])["TT"][..., 3].max() <= 0.0
+        del new
+    assert empty == 0, f"{empty} of 10 frames empty"
