@@ -12,6 +12,7 @@ is a buffer update and a redraw; geometry is uploaded once per groom change.
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -82,6 +83,21 @@ class HairGeometry:
     @property
     def n_curves(self):
         return len(self.offsets) - 1
+
+
+class GroomSummary(collections.namedtuple("GroomSummary", "least_sigma d_f_scale d_b_scale eccentric n_curves")):
+    """What the frame-level decisions need of a groom: its least absorption per channel among the
+    overridden strands (or None), largest d_f and d_b scales, whether a strand is elliptical, its curves."""
+
+    @classmethod
+    def of(cls, geom: HairGeometry) -> "GroomSummary":
+        overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
+        return cls(overridden.min(axis=0) if len(overridden) else None,
+                   *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)),
+                   bool(np.any((geom.lobe[:, 3] > 0.0) & (geom.lobe[:, 3] < 1.0))), geom.n_curves)
+
+
+NO_GROOM = GroomSummary(None, 1.0, 1.0, False, 0)
 
 
 @dataclasses.dataclass
@@ -197,15 +213,15 @@ class HairRenderer:
         self._no_shadow_ubo = gpu.types.GPUUniformBuf(np.zeros(4 * (4 + 3 * MAX_LIGHTS), np.float32))
         self.counters.table_uploads += 1
         self._ubos = []                 # one HairUBO per MAX_LIGHTS lights
+        self._prepared = (None, None)   # (lights, cull fraction, kept, merged, dropped): a parameter edit
+                                        # re-uses the culled and merged set of the same lights
         self._lighting = None           # (params, lights, lobes, multiple, shadows, directional) of the buffers
         self._batches = {}
         self._bounds = {}
         self._lod_batches = {}          # key -> {k: batch of every k-th strand}
-        self._n_curves = {}
         self.thin_far_hair = False      # draw far hair from every k-th strand (LOD_STRIDES)
         self.last_stride = 1            # the strand stride of the last frame
-        self._strand_extremes = {}      # key -> (least absorption per channel, largest d_f and d_b scales,
-                                        #         whether a strand is elliptical)
+        self._summaries = {}            # key -> GroomSummary
         self.ms_skipped = {}            # key -> ms_weight of the objects whose MS pass the last frame skipped
         self._ms_weights = {}           # worst-case HairParams -> ms_weight
         self._versions = {}
@@ -307,8 +323,10 @@ class HairRenderer:
         if directional.any() and not directional.all():
             raise ValueError("a light set is either directional (every lam = 0) or SRBF (every lam > 0)")
         directional = bool(directional.any())
-        kept, dropped = lights.culled(self.cull_fraction)
-        kept, merged = kept.merged()
+        if self._prepared[0] is not lights or self._prepared[1] != self.cull_fraction:
+            kept, dropped = lights.culled(self.cull_fraction)
+            self._prepared = (lights, self.cull_fraction, *kept.merged(), dropped)
+        kept, merged, dropped = self._prepared[2:]
         if (multiple or shadows) and (len(kept) > MAX_LIGHTS or directional):
             raise ValueError(f"multiple scattering and shadows take at most {MAX_LIGHTS} SRBF lights, got "
                              f"{len(kept)} {'directional' if directional else 'SRBF'} lights: fit fewer "
@@ -354,18 +372,13 @@ class HairRenderer:
         self._lod_batches[key] = {k: gpu.types.GPUBatch(type='TRIS', buf=vbo, elem=gpu.types.GPUIndexBuf(
             type='TRIS', seq=tris[curve_of_tri % k == 0])) for k in LOD_STRIDES if np.any(curve_of_tri % k == 0)}
         self._bounds[key] = Bounds.of(np.asarray(geom.positions, np.float64), np.asarray(geom.radius, np.float64))
-        overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
-        self._strand_extremes[key] = (overridden.min(axis=0) if len(overridden) else None,
-                                      *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)),
-                                      bool(np.any((geom.lobe[:, 3] > 0.0) & (geom.lobe[:, 3] < 1.0))))
+        self._summaries[key] = GroomSummary.of(geom)
         self._versions[key] = self._versions.get(key, 0) + 1
-        self._n_curves[key] = geom.n_curves
         self.counters.batch_builds += 1
 
     def drop_geometry(self, key) -> None:
         """Forget a groom (object deleted or look disabled) and its opacity maps."""
-        for table in (self._batches, self._lod_batches, self._bounds, self._maps, self._strand_extremes,
-                      self._n_curves, self.ms_skipped):
+        for table in (self._batches, self._lod_batches, self._bounds, self._maps, self._summaries, self.ms_skipped):
             table.pop(key, None)
 
     def opacity_maps(self, key=None):
@@ -449,9 +462,11 @@ class HairRenderer:
         stays under 1 % of the single scattering: bench/results/ms_skip.md); skipped keys are listed in
         ``ms_skipped`` with their weight."""
         prm = self._lighting[0]
-        least, d_f, d_b, _ = self._strand_extremes.get(key, (None, 1.0, 1.0, False))
-        worst = dataclasses.replace(prm, d_f=min(prm.d_f * d_f, 1.0), d_b=min(prm.d_b * d_b, 1.0),
-                                    sigma_a=tuple(np.minimum(prm.sigma(), least if least is not None else np.inf)))
+        groom = self._summaries.get(key, NO_GROOM)
+        least = groom.least_sigma if groom.least_sigma is not None else np.inf
+        worst = dataclasses.replace(prm, d_f=min(prm.d_f * groom.d_f_scale, 1.0),
+                                    d_b=min(prm.d_b * groom.d_b_scale, 1.0),
+                                    sigma_a=tuple(np.minimum(prm.sigma(), least)))
         if worst not in self._ms_weights:
             if len(self._ms_weights) > 256:
                 self._ms_weights.clear()
@@ -533,7 +548,7 @@ class HairRenderer:
         depth = float(np.linalg.norm(np.asarray(eye[:3]) - centre)) if eye[3] > 0.5 else 1.0
         pixel = 2.0 * pixel_factor * max(depth, 1e-6)                  # world size of a pixel at the groom
         covered = 0.5 * math.pi * (bounds.radius / pixel) ** 2
-        per_pixel = self._n_curves.get(key, 0) / max(covered, 1.0)
+        per_pixel = self._summaries.get(key, NO_GROOM).n_curves / max(covered, 1.0)
         return next((k for k in LOD_STRIDES if k in self._lod_batches.get(key, {})
                      and per_pixel >= k * LOD_STRANDS_PER_PIXEL), 1)
 
@@ -594,7 +609,7 @@ class HairRenderer:
         prm, _, _, multiple, shadows, _ = self._lighting
         multiple = multiple and self.multiple_needed(key)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
-        eccentric = prm.ecc != 1.0 or self._strand_extremes.get(key, (None, 1.0, 1.0, False))[3]
+        eccentric = prm.ecc != 1.0 or self._summaries.get(key, NO_GROOM).eccentric
         return self._shade(tuple(gbuffer) + (coverage,), width, height, maps, multiple, eccentric)
 
     def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:

@@ -222,16 +222,12 @@ def dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam_j, sigma_a, visi
             + np.where(np.max(carried, axis=-1, keepdims=True) > MS_SKIP, carried * scattered, 0.0))
 
 
-def ms_weight(prm, tables, sigma_a=None, n_theta=33):
+def ms_weight(prm, tables, n_theta=33):
     """The largest weight multiple scattering can have for this hair: max over theta and channels of
-    d_f a_f (what the global term carries) and d_b A_b (the local term), per strand absorption ``sigma_a``
-    (P, 3) or the look's.  Below MS_OBJECT_SKIP the object's MS pass is not run (bench/bench_ms_skip.py
-    measures the MS/SS ratio it leaves out)."""
+    d_f a_f (what the global term carries) and d_b A_b (the local term).  Below MS_OBJECT_SKIP the
+    object's MS pass is not run (bench/bench_ms_skip.py measures the MS/SS ratio it leaves out)."""
     theta = np.linspace(-0.5 * math.pi, 0.5 * math.pi, n_theta)
-    sig = np.asarray(prm.sigma_a if sigma_a is None else sigma_a, np.float64).reshape(-1, 3)
-    sig = np.unique(sig, axis=0)[:, None, :]                             # (S, 1, 3) against theta (T,)
-    th = np.broadcast_to(theta, (len(sig), n_theta))
-    avg = dual_averages({t: lobe_attenuations(t, prm, tables, th, sig) for t in LOBES}, prm)
+    avg = dual_averages({t: lobe_attenuations(t, prm, tables, theta, prm.sigma()) for t in LOBES}, prm)
     return float(max(np.max(prm.d_f * avg.a_f), np.max(prm.d_b * avg.A_b)))
 
 
