@@ -8,6 +8,7 @@ fit, the table textures, and ``report.md`` with the frame time of each stage.
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -41,6 +42,17 @@ def sphere_triangles(radius, rings=32, segments=64):
     return np.concatenate([np.stack([a, b, c], -2).reshape(-1, 3, 3), np.stack([a, c, d], -2).reshape(-1, 3, 3)])
 
 
+CAMERA_EYE, CAMERA_TARGET = (0.62, 0.62, 0.12), (0.0, 0.0, -0.06)
+CAMERA_LENS = 50.0                   # mm on Blender's 36 mm sensor
+
+
+def camera_view(size, distance=1.0):
+    """(view_proj, eye, pixel_factor) of the demo camera at ``distance`` times its distance, square ``size``."""
+    fov = 2.0 * math.atan(18.0 / CAMERA_LENS)
+    return extract.view_from_matrices(extract.look_at(np.asarray(CAMERA_EYE) * distance, CAMERA_TARGET),
+                                      extract.perspective(fov, 1.0, 0.05, 20.0), size)
+
+
 def build_scene(hdri_path, n_strands):
     """The default scene in the current Blender file: head, groom, world, camera."""
     import bpy
@@ -63,8 +75,8 @@ def build_scene(hdri_path, n_strands):
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     scene.collection.objects.link(cam)
     from mathutils import Matrix             # (RNA matrix arrays are column-major: go through Matrix)
-    cam.matrix_world = Matrix(np.linalg.inv(extract.look_at((0.62, 0.62, 0.12), (0.0, 0.0, -0.06))).tolist())
-    cam.data.lens = 50.0
+    cam.matrix_world = Matrix(np.linalg.inv(extract.look_at(CAMERA_EYE, CAMERA_TARGET)).tolist())
+    cam.data.lens = CAMERA_LENS
     scene.camera = cam
     bpy.context.view_layer.update()
     return scene, hair, cam, tris

@@ -53,7 +53,6 @@ GT_SHAPE = (64, 128)
 GT_CHECK = (128, 256)
 GT_PIXELS = 600
 PRM = HairParams()
-HEAD_FOV = 2.0 * math.atan(18.0 / 50.0)       # the demo camera's 50 mm lens on a 36 mm sensor
 
 
 def view_of(name, size):
@@ -61,8 +60,7 @@ def view_of(name, size):
     if name == "straight":
         return extract.view_from_matrices(extract.look_at((0.0, -0.45, 0.0), (0.0, 0.0, 0.0)),
                                           extract.perspective(math.radians(32.0), 1.0, 0.05, 10.0), size)
-    return extract.view_from_matrices(extract.look_at((0.62, 0.62, 0.12), (0.0, 0.0, -0.06)),
-                                      extract.perspective(HEAD_FOV, 1.0, 0.05, 10.0), size)
+    return demo.camera_view(size)
 
 
 def hdri(name):
@@ -142,7 +140,7 @@ def truth_resolution_error(env, frames, ref, n):
     return relative_rmse(ref[:n], truth(env.downsample(*GT_CHECK), sub)[0])
 
 
-def cycles_rows(size, strands, our_rows):
+def cycles_rows(size, strands):
     """Cycles on the demo frame (forest): (samples, seconds, rel RMSE against its 256-sample render)."""
     import bpy
     from hair_lookdev.addon import cycles
@@ -163,7 +161,7 @@ def cycles_rows(size, strands, our_rows):
     for spp, (img, seconds) in renders.items():
         err = relative_rmse(img[mask, :3] / img[mask, 3:4], best[mask, :3] / best[mask, 3:4])
         out.append(("demo", strands, "forest", "Cycles", spp, seconds,
-                    err if spp != CYCLES_SAMPLES[-1] else float("nan"), our_rows[0][7]))
+                    err if spp != CYCLES_SAMPLES[-1] else float("nan"), float("nan")))   # no raster floor
     return out
 
 
@@ -305,7 +303,7 @@ def main(quick=False):
                 rows += scene_rows
                 if gt_check is None:
                     gt_check = truth_resolution_error(env, frames, ref, 50 if quick else 150)
-    cycles = cycles_rows(size, strand_counts[0], [r for r in rows if r[:3] == ("demo", strand_counts[0], "forest")])
+    cycles = cycles_rows(size, strand_counts[0])
     import gpu
     report(rows, cycles, gt_check, gpu.platform.renderer_get(), size)
 

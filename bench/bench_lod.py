@@ -33,9 +33,7 @@ def main(quick=False):
     prm = HairParams(sigma_a=(0.15, 0.25, 0.45))
     rows = []
     for distance in DISTANCES:
-        eye = np.array([0.62, 0.62, 0.12]) * distance
-        view = extract.view_from_matrices(extract.look_at(eye, (0.0, 0.0, -0.06)),
-                                          extract.perspective(2.0 * np.arctan(18.0 / 50.0), 1.0, 0.05, 20.0), size)
+        view = demo.camera_view(size, distance)
         for k in STRIDES:
             keep = np.repeat(np.arange(len(offsets) - 1) % k == 0, points)
             sub = np.arange(keep.sum() // points + 1) * points

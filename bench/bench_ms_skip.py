@@ -32,8 +32,7 @@ def main(quick=False):
     renderer.set_geometry(extract.hair_geometry(pos, offsets, radius))
     renderer.set_occluders(demo.sphere_triangles(groom.HEAD_RADIUS))
     lights = srbf.fit_srbf_cached(EnvMap.from_file(demo.bundled_hdri("forest")), 40)[0]
-    view = extract.view_from_matrices(extract.look_at((0.62, 0.62, 0.12), (0.0, 0.0, -0.06)),
-                                      extract.perspective(2.0 * np.arctan(18.0 / 50.0), 1.0, 0.05, 10.0), size)
+    view = demo.camera_view(size)
     rows = []
     for look, sigma in SIGMAS.items():
         for d in DENSITIES[:3] + DENSITIES[-1:] if quick else DENSITIES:

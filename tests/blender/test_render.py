@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from hair_lookdev.addon import extract, groom
+from hair_lookdev.addon import demo, extract, groom
 from hair_lookdev.addon.extract import ExtractionWarning
 from hair_lookdev.precompute import closed_form
 from hair_lookdev.precompute.params import HairParams
@@ -241,11 +241,9 @@ def test_thin_far_hair_draws_every_kth_strand_only_far_away(clean_scene, rendere
     pos, offsets, radius = groom.head_groom(6000, points=8)
     renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="far")
     renderer.set_lighting(HairParams(sigma_a=(0.15, 0.25, 0.45)), LIGHTS, multiple=False, shadows=False)
-    proj = extract.perspective(2.0 * np.arctan(18.0 / 50.0), 1.0, 0.05, 20.0)
     images = {}
     for distance in (1.0, 3.0):
-        view = extract.view_from_matrices(extract.look_at(np.array([0.62, 0.62, 0.12]) * distance,
-                                                          (0.0, 0.0, -0.06)), proj, 64)
+        view = demo.camera_view(64, distance)
         for thin in (False, True):
             renderer.thin_far_hair = thin
             images[distance, thin] = beauty(renderer.render(view[0], view[1], 64, 64, view[2], key="far"))
