@@ -12,7 +12,6 @@ import time
 import common
 
 common.load_package()
-import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import demo, extract, groom  # noqa: E402
 from hair_lookdev.addon.renderer import HairRenderer  # noqa: E402

@@ -10,7 +10,7 @@ import pytest
 from hair_lookdev.addon import extract, groom
 from hair_lookdev.addon.opacity_maps import ShadowSettings
 from hair_lookdev.addon.renderer import HairRenderer
-from hair_lookdev.precompute import dual_scattering, opacity
+from hair_lookdev.precompute import dual_scattering
 from hair_lookdev.precompute.params import LOBES, HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
 
