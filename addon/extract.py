@@ -13,17 +13,21 @@ import numpy as np
 
 from ..precompute import principled
 from ..precompute.envmap import EnvMap
+from ..precompute.params import LOBES
 from .renderer import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_bytes
 
 DEFAULT_RADIUS = 0.00004            # metres: a human hair radius (40 micrometres) where none is given
 SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
-# Per-point or per-curve FLOAT modifiers, in the order of HairGeometry.lobe + .scatter: (target, built-in
-# attribute name, the value that changes nothing).  Scales multiply the look's value; IOR and eccentricity
-# replace it (0 keeps it) and are clamped to the model's limits.
-STRAND_MODIFIERS = (('SHIFT', "shift_scale", 1.0), ('WIDTH', "width_scale", 1.0), ('IOR', "ior", 0.0),
-                    ('ECCENTRICITY', "eccentricity", 0.0), ('GLINT', "glint_scale", 1.0),
+# Per-point or per-curve FLOAT modifiers: (target, built-in attribute name, the value that changes nothing).
+# Scales multiply the look's value (a lobe's shift and width: the common scale times the lobe's own); IOR and
+# eccentricity replace it (0 keeps it) and are clamped to the model's limits.
+STRAND_MODIFIERS = (('SHIFT', "shift_scale", 1.0), ('WIDTH', "width_scale", 1.0),
+                    *((f'{kind}_{t}', f"{kind.lower()}_scale_{t.lower()}", 1.0)
+                      for kind in ('SHIFT', 'WIDTH') for t in LOBES),
+                    ('IOR', "ior", 0.0), ('ECCENTRICITY', "eccentricity", 0.0), ('GLINT', "glint_scale", 1.0),
                     ('CAUSTIC_WIDTH', "caustic_width_scale", 1.0), ('DENSITY_FRONT', "density_front_scale", 1.0),
                     ('DENSITY_BACK', "density_back_scale", 1.0))
+MODIFIER_INDEX = {t: i for i, (t, _, _) in enumerate(STRAND_MODIFIERS)}
 OVERRIDE_LIMITS = {'IOR': (1.01, 3.0), 'ECCENTRICITY': (0.5, 1.0)}
 
 
@@ -156,8 +160,9 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, modi
     if sigma is not None:
         sig[:, :3] = np.asarray(sigma, np.float32).reshape(-1, 3)[point_keep]
         sig[:, 3] = 1.0
-    mods = (np.broadcast_to(np.array([d for _, _, d in STRAND_MODIFIERS], np.float32), (len(pos), 8))
-            if modifiers is None else np.asarray(modifiers, np.float32).reshape(-1, 8)[point_keep])
+    n_mod = len(STRAND_MODIFIERS)
+    mods = (np.broadcast_to(np.array([d for _, _, d in STRAND_MODIFIERS], np.float32), (len(pos), n_mod))
+            if modifiers is None else np.asarray(modifiers, np.float32).reshape(-1, n_mod)[point_keep])
     if matrix is not None:
         m = np.asarray(matrix, np.float64)
         pos = (pos @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
@@ -169,8 +174,19 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, modi
                       f"drawn with {DEFAULT_RADIUS * 1e6:.0f} micrometres (set the Curves' radius attribute)",
                       ExtractionWarning, stacklevel=2)
     rad = np.where(bad_radius, DEFAULT_RADIUS, rad).astype(np.float32)
-    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig,
-                        np.ascontiguousarray(mods[:, :4]), np.ascontiguousarray(mods[:, 4:]), new_offsets)
+    return HairGeometry(pos, tan, perpendicular(tan.astype(np.float64)), rad, sig, *strand_columns(mods),
+                        new_offsets)
+
+
+def strand_columns(mods):
+    """STRAND_MODIFIERS (P, M) -> HairGeometry's per-lobe shift and width scales (P, 3 each: the common
+    scale times the lobe's), optics (P, 2: IOR, eccentricity) and scattering scales (P, 4)."""
+    def cols(*targets):
+        return mods[:, [MODIFIER_INDEX[t] for t in targets]]
+    shift = cols('SHIFT') * cols(*(f'SHIFT_{t}' for t in LOBES))
+    width = cols('WIDTH') * cols(*(f'WIDTH_{t}' for t in LOBES))
+    return tuple(np.ascontiguousarray(a, np.float32) for a in (
+        shift, width, cols('IOR', 'ECCENTRICITY'), cols('GLINT', 'CAUSTIC_WIDTH', 'DENSITY_FRONT', 'DENSITY_BACK')))
 
 
 def hair_from_object(obj, depsgraph):
@@ -205,7 +221,7 @@ def check_budget(name, n_points, n_curves, budget=None):
 
 
 def strand_parameters(curves, counts, mappings, redness):
-    """(sigma (P, 3) or None, STRAND_MODIFIERS (P, 8) or None) per point from the mapped attributes; a
+    """(sigma (P, 3) or None, STRAND_MODIFIERS (P, M) or None) per point from the mapped attributes; a
     mapping whose attribute is missing (user mappings only) or has the wrong kind is ignored with a warning."""
     sigma, modifiers = None, {}
     for m in mappings:
@@ -224,7 +240,7 @@ def strand_parameters(curves, counts, mappings, redness):
             v = values[:, 0]
             if m.target in OVERRIDE_LIMITS:                   # 0 keeps the look's value
                 v = np.where(v > 0.0, np.clip(v, *OVERRIDE_LIMITS[m.target]), 0.0)
-            elif m.target not in ('SHIFT', 'WIDTH'):          # scales of non-negative parameters
+            elif not m.target.startswith('SHIFT'):            # scales of non-negative parameters
                 v = np.maximum(v, 0.0)
             modifiers[m.target] = v
     if not modifiers:

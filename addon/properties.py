@@ -11,7 +11,7 @@ import warnings
 import bpy
 
 from ..precompute import principled
-from ..precompute.params import DEG, HairParams
+from ..precompute.params import DEG, LOBES, HairParams
 
 _DEFAULT = HairParams()
 QUALITY_SEGMENTS = (("FULL", 8, " (the reference rule)"),           # (key, segment cap, measured cost note)
@@ -76,7 +76,10 @@ class HairLookAttributeMap(bpy.types.PropertyGroup):
                ('GLINT', "Glint Scale", "A float scaling the glint intensity"),
                ('CAUSTIC_WIDTH', "Caustic Width Scale", "A float scaling the caustic width"),
                ('DENSITY_FRONT', "Front Density Scale", "A float scaling d_f (forward multiple scattering)"),
-               ('DENSITY_BACK', "Back Density Scale", "A float scaling d_b (backward multiple scattering)")),
+               ('DENSITY_BACK', "Back Density Scale", "A float scaling d_b (backward multiple scattering)"),
+               *((f'{kind}_{t}', f"{t} {name} Scale", f"A float scaling the {t} lobe's {name.lower()} (times the "
+                  f"common {name} Scale)") for kind, name in (('SHIFT', "Shift"), ('WIDTH', "Width"))
+                 for t in LOBES)),
         description="The parameter the attribute drives")
     from_min: bpy.props.FloatProperty(name="From Min", default=0.0, update=_redraw,
                                       description="Attribute value mapped to To Min")

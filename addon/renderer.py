@@ -2,7 +2,7 @@
 
 Deferred layout (PLATFORM.md §8): occluders (and, in the viewport, the scene's depth) go into the
 depth buffer; a coverage pass sums every strand's optical depth; a G-buffer pass keeps the nearest
-strand's camera-facing ribbon (tangent, major axis, direction to the viewer, per-strand overrides);
+strand's camera-facing ribbon (tangent, major axis, position, per-strand overrides);
 then one full-screen pass evaluates the closed forms of ``shaders/single_scattering.glsl`` and
 ``shaders/dual_scattering.glsl`` once per hair pixel and writes the R, TT, TRT and multiple-scattering
 (MS) outputs to four float targets.  Self-shadowing and the hair counts of multiple scattering come
@@ -26,7 +26,7 @@ from .paths import user_cache
 
 MAX_LIGHTS = 128
 VERTEX_ATTRIBUTES = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1), ("a_sigma", 4),
-                     ("a_lobe", 4), ("a_scatter", 4))    # the ribbon vertex format (float32 components)
+                     ("a_shift", 3), ("a_width", 3), ("a_optics", 2), ("a_scatter", 4))   # ribbon vertex (float32)
 VERTEX_FLOATS = sum(n for _, n in VERTEX_ATTRIBUTES)
 LOD_STRIDES = (4, 2)               # far hair: every k-th strand, k times its optical depth ("Thin Far Hair")
 LOD_STRANDS_PER_PIXEL = 8.0        # ... while k x this many strands (estimated) share a pixel (bench/results/lod.md)
@@ -45,9 +45,12 @@ MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT, DIRECTIONAL_BIT = 8, 16, 32, 
 ECCENTRIC_BIT = 1024                            # eta*(phi_h) of elliptical fibres; without it eta* = eta
 SEGMENT_CAP_BITS = {8: 0, 4: 256, 2: 512}       # the quality setting: most single-scattering segments
 OUTPUTS = LOBES + ("MS",)
-# G-buffer: tangent (w: 1 + d_b scale, > 0 marks hair), major axis (w: glint scale), view (w: caustic width
-# scale), absorption override, lobe modifiers, position (w: d_f scale), coverage
-GBUFFER = ("gb_tangent", "gb_normal", "gb_view", "gb_sigma", "gb_lobe", "gb_position", "gb_coverage")
+# G-buffer (six RGBA32F attachments, the most Blender's Python framebuffer takes, and coverage): tangent (w:
+# 1 + d_b scale, > 0 marks hair), major axis (w: glint scale), per-lobe shift scales (w: caustic width
+# scale), absorption override (rgb, < 0: none; w: IOR or 0), per-lobe width scales (w: eccentricity or 0),
+# position (w: d_f scale).  The direction to the viewer is not stored: the shading passes take it from
+# the position and u_eye, as the G-buffer pass does.
+GBUFFER = ("gb_tangent", "gb_normal", "gb_shift", "gb_sigma", "gb_width", "gb_position", "gb_coverage")
 OPACITY = ("om_depth", "om_tau", "om_count")
 OPAQUE_TAU = 80.0                   # optical depth of a fully covered pixel: 1 - exp(-80) = 1 in float32
 UBO_STRUCT = f"""
@@ -68,15 +71,17 @@ UBO_FLOATS = 4 * (6 + 2 * MAX_LIGHTS)
 @dataclasses.dataclass
 class HairGeometry:
     """Strands in world space: points (P, 3) with tangents, major axes, radii, per-point absorption
-    override (P, 4: rgb, weight 0 = use the global value), per-point lobe modifiers (P, 4: shift scale,
-    width scale, IOR override or 0, eccentricity override or 0), per-point scattering scales (P, 4: glint,
+    override (P, 4: rgb, weight 0 = use the global value), shift and width scales per lobe (P, 3 each:
+    R, TT, TRT), optics overrides (P, 2: IOR or 0, eccentricity or 0), scattering scales (P, 4: glint,
     caustic width, d_f, d_b) and curve offsets (C + 1,)."""
     positions: np.ndarray
     tangents: np.ndarray
     normals: np.ndarray
     radius: np.ndarray
     sigma: np.ndarray
-    lobe: np.ndarray
+    shift: np.ndarray
+    width: np.ndarray
+    optics: np.ndarray
     scatter: np.ndarray
     offsets: np.ndarray
 
@@ -94,7 +99,7 @@ class GroomSummary(collections.namedtuple("GroomSummary", "least_sigma d_f_scale
         overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
         return cls(overridden.min(axis=0) if len(overridden) else None,
                    *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)),
-                   bool(np.any((geom.lobe[:, 3] > 0.0) & (geom.lobe[:, 3] < 1.0))), geom.n_curves)
+                   bool(np.any((geom.optics[:, 1] > 0.0) & (geom.optics[:, 1] < 1.0))), geom.n_curves)
 
 
 NO_GROOM = GroomSummary(None, 1.0, 1.0, False, 0)
@@ -187,7 +192,7 @@ class HairRenderer:
         self.shadow_settings = shadow_settings.validated()
         self._tables = tabs if tabs is not None else tables_mod.load_or_bake(user_cache())[0]
         self._gbuffer_shader = self._compile_ribbons("hair G-buffer", "gbuffer_frag.glsl",
-                                                     ("o_tangent", "o_normal", "o_view", "o_sigma", "o_lobe",
+                                                     ("o_tangent", "o_normal", "o_shift", "o_sigma", "o_width",
                                                       "o_position"))
         self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))
         self._occluder_shader = self._compile_occluder()
@@ -221,6 +226,7 @@ class HairRenderer:
         self._lod_batches = {}          # key -> {k: batch of every k-th strand}
         self.thin_far_hair = False      # draw far hair from every k-th strand (LOD_STRIDES)
         self.last_stride = 1            # the strand stride of the last frame
+        self._last_eye = (0.0, 0.0, 1.0, 0.0)   # the eye of the last frame (read_gbuffer's views)
         self._summaries = {}            # key -> GroomSummary
         self.ms_skipped = {}            # key -> ms_weight of the objects whose MS pass the last frame skipped
         self._ms_weights = {}           # worst-case HairParams -> ms_weight
@@ -245,7 +251,8 @@ class HairRenderer:
             info.vertex_in(slot, 'FLOAT' if length == 1 else f'VEC{length}', attr)
         io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io")
         for kind, var in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
-                          ('VEC4', "v_sigma"), ('VEC4', "v_lobe"), ('VEC4', "v_scatter")):
+                          ('VEC4', "v_sigma"), ('VEC3', "v_shift"), ('VEC3', "v_width"), ('VEC2', "v_optics"),
+                          ('VEC4', "v_scatter")):
             io.smooth(kind, var)
         info.vertex_out(io)
         return self._compile(name, info, outputs, "gbuffer_vert.glsl", (fragment,))
@@ -298,6 +305,7 @@ class HairRenderer:
         info.typedef_source(UBO_STRUCT + self._opacity_passes.struct)
         info.uniform_buf(0, "HairUBO", "hair")
         info.uniform_buf(1, "ShadowUBO", "shadow")
+        info.push_constant('VEC4', "u_eye")
         for slot, sampler in enumerate(["tex_" + n for n in tables_mod.LAYOUT] + list(GBUFFER) + list(OPACITY)
                                        + ["u_ms_half"]):
             info.sampler(slot, 'FLOAT_2D', sampler)
@@ -362,7 +370,9 @@ class HairRenderer:
         vbo.attr_fill("a_side", np.tile(np.array([-1.0, 1.0], np.float32), n))
         vbo.attr_fill("a_radius", doubled(geom.radius))
         vbo.attr_fill("a_sigma", doubled(geom.sigma))
-        vbo.attr_fill("a_lobe", doubled(geom.lobe))
+        vbo.attr_fill("a_shift", doubled(geom.shift))
+        vbo.attr_fill("a_width", doubled(geom.width))
+        vbo.attr_fill("a_optics", doubled(geom.optics))
         vbo.attr_fill("a_scatter", doubled(geom.scatter))
         offsets = np.asarray(geom.offsets, np.int64)
         tris = _ribbon_indices(offsets)
@@ -441,10 +451,11 @@ class HairRenderer:
         Parking before and after our passes means neither can happen."""
         self._resting_shader.bind()
 
-    def _bind_shading(self, shader, gbuffer, maps, chunk=0):
-        """Uniform buffers, tables, G-buffer and opacity maps (or stand-ins) of a shading pass."""
+    def _bind_shading(self, shader, gbuffer, eye, maps, chunk=0):
+        """Uniform buffers, the eye, tables, G-buffer and opacity maps (or stand-ins) of a shading pass."""
         shader.bind()
         shader.uniform_block("hair", self._ubos[chunk])
+        shader.uniform_float("u_eye", [float(x) for x in eye])
         for name, tex in self._textures.items():
             shader.uniform_sampler("tex_" + name, tex)
         for name, tex in zip(GBUFFER, gbuffer):
@@ -478,9 +489,10 @@ class HairRenderer:
         self.ms_skipped.pop(key, None)
         return True
 
-    def _shade(self, gbuffer, width, height, maps=None, multiple=None, eccentric=True):
-        """Full-screen closed-form passes over G-buffer textures -> (framebuffer, R/TT/TRT/MS textures).
-        With ``ms_half_rate`` multiple scattering runs first on 2x2 blocks and is upsampled."""
+    def _shade(self, gbuffer, width, height, eye, maps=None, multiple=None, eccentric=True):
+        """Full-screen closed-form passes over G-buffer textures seen from ``eye`` (as in ``render``) ->
+        (framebuffer, R/TT/TRT/MS textures).  With ``ms_half_rate`` multiple scattering runs first on 2x2
+        blocks and is upsampled."""
         if not self._ubos:
             raise RuntimeError("set_lighting() must be called before rendering")
         gpu = self._gpu
@@ -503,7 +515,7 @@ class HairRenderer:
                 gpu.state.viewport_set(0, 0, hw, hh)
                 fb.clear(color=(0.0, 0.0, 0.0, 0.0))
                 shader = self._variant("ms_half_frag.glsl", (common & ~ECCENTRIC_BIT) | MULTIPLE_BIT)
-                self._bind_shading(shader, gbuffer, maps)
+                self._bind_shading(shader, gbuffer, eye, maps)
                 self._fullscreen.draw(shader)
             flags = (flags & ~MULTIPLE_BIT) | UPSAMPLE_BIT
         fb, colours, _ = self._target("shade", width, height, len(OUTPUTS), False)
@@ -514,7 +526,7 @@ class HairRenderer:
             self.last_flags = flags
             for chunk in range(len(self._ubos)):          # later chunks add their lights' colour
                 gpu.state.blend_set('ADDITIVE_PREMULT' if chunk else 'NONE')
-                self._bind_shading(shader, gbuffer, maps, chunk)
+                self._bind_shading(shader, gbuffer, eye, maps, chunk)
                 if ms_half is not None:
                     shader.uniform_sampler("u_ms_half", ms_half)
                 self._fullscreen.draw(shader)
@@ -610,7 +622,8 @@ class HairRenderer:
         multiple = multiple and self.multiple_needed(key)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
         eccentric = prm.ecc != 1.0 or self._summaries.get(key, NO_GROOM).eccentric
-        return self._shade(tuple(gbuffer) + (coverage,), width, height, maps, multiple, eccentric)
+        self._last_eye = tuple(float(x) for x in eye)
+        return self._shade(tuple(gbuffer) + (coverage,), width, height, eye, maps, multiple, eccentric)
 
     def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:
         """Blend R, TT, TRT, MS textures (times per-output gains) over the bound framebuffer (the viewport)."""
@@ -628,37 +641,42 @@ class HairRenderer:
         self._park()
 
     def read_gbuffer(self, width, height):
-        """The last frame's G-buffer at (width, height): {name without 'gb_': (H, W, 4)}, rows top-down."""
+        """The last frame's G-buffer at (width, height): {name without 'gb_': (H, W, 4)}, rows top-down,
+        with the 'view' (the unit direction to the viewer the shading passes derive) added."""
         fb, _, _ = self._target("gbuffer", width, height, len(GBUFFER) - 1, True)
         cov_fb, _, _ = self._target("coverage", width, height, 1, False)
         with fb.bind():
             out = {name[3:]: read_rgba(fb, width, height, slot)[::-1] for slot, name in enumerate(GBUFFER[:-1])}
         with cov_fb.bind():
             out["coverage"] = read_rgba(cov_fb, width, height, 0)[::-1]
+        eye, pos = np.asarray(self._last_eye, np.float32), out["position"][..., :3]
+        wo = eye[:3] - pos if eye[3] > 0.5 else np.broadcast_to(eye[:3], pos.shape)
+        out["view"] = np.concatenate([wo / np.maximum(np.linalg.norm(wo, axis=-1, keepdims=True), 1e-30),
+                                      np.zeros(wo.shape[:-1] + (1,), np.float32)], -1)
         return out
 
-    def shade_gbuffer(self, tangent, normal, view, sigma=None, lobe=None, scatter=None):
+    def shade_gbuffer(self, tangent, normal, view, sigma=None, shift=None, width=None, optics=None, scatter=None):
         """Run the shading pass (no opacity maps: V = 1, n = 0) on a G-buffer given as arrays, rows top-down:
-        tangent, major axis, direction to the viewer (H, W, 3); absorption override (rgb, weight), lobe
-        modifiers (shift scale, width scale, IOR or 0, eccentricity or 0) and scattering scales (glint,
-        caustic width, d_f, d_b), (H, W, 4) each; every pixel a fully covered hair pixel.  The
+        tangent, major axis, direction to the viewer (H, W, 3); absorption override (H, W, 4: rgb, weight),
+        shift and width scales per lobe (H, W, 3 each), optics overrides (H, W, 2: IOR or 0, eccentricity
+        or 0) and scattering scales (H, W, 4: glint, caustic width, d_f, d_b); every pixel a fully
+        covered hair pixel.  The views come from an eye at the origin and positions -view.  The
         shader-vs-numpy tests drive it."""
         h, w = tangent.shape[:2]
 
-        def rgba(a, fill):
-            out = np.full((h, w, 4), fill, np.float32)
-            out[..., :a.shape[-1]] = a
-            return rgba_texture(out[::-1])
+        def given(a, fill, n):
+            return np.broadcast_to(np.asarray(fill, np.float32), (h, w, n)) if a is None else np.asarray(a, np.float32)
 
-        sigma = np.zeros((h, w, 4), np.float32) if sigma is None else sigma
-        lobe = np.broadcast_to(np.array([1.0, 1.0, 0.0, 0.0], np.float32), (h, w, 4)) if lobe is None else lobe
-        scatter = np.ones((h, w, 4), np.float32) if scatter is None else scatter
+        sigma, shift, width = given(sigma, 0.0, 4), given(shift, 1.0, 3), given(width, 1.0, 3)
+        optics, scatter = given(optics, 0.0, 2), given(scatter, 1.0, 4)
 
-        def with_w(a, w_channel):
-            return np.concatenate([np.asarray(a, np.float32)[..., :3], w_channel[..., None]], -1)
+        def texture(xyz, w_channel):
+            return rgba_texture(np.concatenate([np.asarray(xyz, np.float32)[..., :3],
+                                                np.asarray(w_channel, np.float32)[..., None]], -1)[::-1])
 
-        textures = (rgba(with_w(tangent, 1.0 + scatter[..., 3]), 1.0), rgba(with_w(normal, scatter[..., 0]), 1.0),
-                    rgba(with_w(view, scatter[..., 1]), 1.0), rgba(sigma, 0.0), rgba(lobe, 0.0),
-                    rgba(with_w(np.zeros((h, w, 3)), scatter[..., 2]), 1.0),
-                    rgba(np.full((h, w, 1), OPAQUE_TAU), 0.0))
-        return self._read(self._shade(textures, w, h)[0], w, h)
+        textures = (texture(tangent, 1.0 + scatter[..., 3]), texture(normal, scatter[..., 0]),
+                    texture(shift, scatter[..., 1]),
+                    texture(np.where(sigma[..., 3:] > 0.5, sigma[..., :3], -1.0), optics[..., 0]),
+                    texture(width, optics[..., 1]), texture(-np.asarray(view, np.float32), scatter[..., 2]),
+                    texture(np.full((h, w, 3), OPAQUE_TAU), np.zeros((h, w))))
+        return self._read(self._shade(textures, w, h, (0.0, 0.0, 0.0, 1.0))[0], w, h)

@@ -19,8 +19,10 @@ from .params import LOBES
 SQRT_2PI = math.sqrt(2.0 * math.pi)
 LOG_B_MIN = math.log(1e-4)      # §5.4 step 1: cull a lobe whose longitudinal overlap is below 1e-4
 WIDE_SRBF = 0.5                 # §5.4 step 1: wide path above this bandwidth
-COS_MIN = 1e-3                  # §10.2
+COS_MIN = 1e-3                  # §10.2: cos(theta_t), and cos(theta_d) of a directional light
 RATIO_MAX = 4.0                 # §10.2: cos^2(theta_i)/cos^2(theta_d) <= 4
+COS2_D_MIN = 1e-12              # below it cos^2(theta_d) counts as 0 in that ratio (the pole limit, 4)
+KAPPA_AZ_MIN = 1e-12            # SRBF azimuthal sharpness floor: lam' = 1.4e6 is uniform, and finite
 EXP_MAX = 80.0                  # exponent clamp: nodes of culled lobes stay finite
 MAX_SEGMENTS = 8                # §5.4 step 2: n in {2, 4, 8}; all three share the 9 nodes of n = 8
 KAPPA_POINT = 1.0e6             # azimuthal sharpness standing in for a directional light (lam' = 1.4 mrad)
@@ -57,17 +59,35 @@ def srbf_theta_correction(x, theta_j, lam_j, wide):
 
 def quadrature_window(mu3, lam3, cap=MAX_SEGMENTS):
     """§5.4 step 2: [x_a, x_b] = mu3 -+ 3 lam3 clipped to [-pi/2, pi/2], and the segment count (at most
-    ``cap``: the quality setting, 2, 4 or 8)."""
+    ``cap``: the quality setting, 2, 4 or 8).  A window clipped at a pole takes 8 even when lam3 < 0.05:
+    with the view near the opposite pole the cosine ratio rises from 0 to 4 within the view's distance
+    to it, and 2 segments left a light along the tangent 0.4-0.6x of the ground truth (view 0.001-0.01
+    rad off the axis)."""
     lo, hi = mu3 - 3.0 * lam3, mu3 + 3.0 * lam3
     xa, xb = np.maximum(lo, -0.5 * math.pi), np.minimum(hi, 0.5 * math.pi)
     clipped = (lo < -0.5 * math.pi) | (hi > 0.5 * math.pi)
-    n = np.minimum(np.where(lam3 < 0.05, 2, np.where((lam3 >= 0.3) | clipped, 8, 4)), cap)
+    n = np.minimum(np.where((lam3 >= 0.3) | clipped, 8, np.where(lam3 < 0.05, 2, 4)), cap)
     return xa, xb, n
 
 
 def srbf_azimuthal_kappa(lam_j, cos_theta_i, cos_theta_j):
-    """§4.2: sharpness 2/lam'^2 of the SRBF's azimuthal factor, lam' = lam / sqrt(cos theta_i cos theta_j)."""
-    return 2.0 * np.maximum(cos_theta_i, COS_MIN) * np.maximum(cos_theta_j, COS_MIN) / (lam_j * lam_j)
+    """§4.2: sharpness 2/lam'^2 of the SRBF's azimuthal factor, lam' = lam / sqrt(cos theta_i cos theta_j).
+
+    As a sharpness it needs no cosine clamp (§10.2 clamps them at 1e-3 inside lam'): at the tangent pole
+    the factor is uniform.  The clamp made a narrow light along the tangent 2-3x too dark (lam 0.01-0.03,
+    against ground_truth)."""
+    cc = np.maximum(cos_theta_i, 0.0) * np.maximum(cos_theta_j, 0.0)
+    return np.maximum(2.0 * cc / (lam_j * lam_j), KAPPA_AZ_MIN)
+
+
+def cosine_ratio(x, theta_d):
+    """§2.1: cos^2 theta_i / cos^2 theta_d at theta_i = x, <= 4 (§10.2).  Both cosines vanish together at
+    the double pole (a node on the tangent, the view opposite), where the ratio tends to 4 along the node's
+    segment: cos^2 theta_d < COS2_D_MIN (within 1e-6 rad of it) takes that limit.  A cos theta_d clamp at
+    1e-3 instead sent the pole node to 0 and dimmed a narrow light along the tangent 3x."""
+    cd2 = np.square(np.cos(theta_d))
+    return np.where(cd2 < COS2_D_MIN, RATIO_MAX,
+                    np.minimum(np.square(np.cos(x)) / np.maximum(cd2, COS2_D_MIN), RATIO_MAX))
 
 
 def circular_lobe_against_srbf(a, mu, kappa, phi_o, phi_j, kappa_p):
@@ -182,8 +202,7 @@ def lobe_integrand(lobe, prm, tables, x, theta_o, theta_j, phi_o, phi_j, lam_j, 
     kappa_p = srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
     inner = lobe_inner(lobe, prm, tables, theta_d, phi_o[..., None], phi_j[..., None], kappa_p, sigma_a,
                        eta_s[..., None])
-    ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), COS_MIN)), RATIO_MAX)
-    return inner * ratio[..., None]
+    return inner * cosine_ratio(x, theta_d)[..., None]
 
 
 def quadrature_nodes(xa, xb, segments=MAX_SEGMENTS):

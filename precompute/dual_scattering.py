@@ -147,8 +147,8 @@ def window_integral(inner, theta_c, xa, xb, n, log_b, mu3, lam3, wide, beta, the
     x = cf.quadrature_nodes(xa, xb)
     theta_d = 0.5 * (theta_o[..., None] - x)
     kappa_p = cf.srbf_azimuthal_kappa(lam_j, np.cos(x), np.cos(theta_j)[..., None])
-    ratio = np.minimum(np.square(np.cos(x)) / np.square(np.maximum(np.cos(theta_d), cf.COS_MIN)), cf.RATIO_MAX)
-    f = inner(theta_c)(kappa_p) * (ratio * cf.srbf_theta_correction(x, theta_j[..., None], lam_j, np.asarray(wide)))[..., None]
+    f = inner(theta_c)(kappa_p) * (cf.cosine_ratio(x, theta_d)
+                                   * cf.srbf_theta_correction(x, theta_j[..., None], lam_j, np.asarray(wide)))[..., None]
     f = np.broadcast_to(f, f.shape[:-1] + (3,))
     live = (log_b >= cf.LOG_B_MIN) & (xb > xa)[..., None]
     q = cf.segment_quadrature(x, n, f, mu3, np.where(live, lam3, 1.0))

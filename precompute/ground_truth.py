@@ -37,6 +37,7 @@ ZERO_FLOOR = 1e-10        # results below this fraction of ∫G count as zero in
 LIGHT_CHUNK = 1 << 17     # shading points x lights per scattering call in directional_reference
 METHODS = ("h", "phi")
 TIR_GRADING = 0.2 * np.array([0.0, -1.0, 1.0, -0.25, 0.25, -1 / 16, 1 / 16, -1 / 64, 1 / 64])  # graded
+LAM_AZ_MAX = 4.0          # azimuthal widths above this resolve like 4 (128 φ nodes at level 0)
 F_MIN = 1e-20             # h-integrand nodes whose SRBF factor is below this are skipped
 
 
@@ -119,10 +120,17 @@ def srbf_phi(phi, phi_j, cc):
     return np.exp(-4.0 * cc * np.sin(0.5 * (phi - phi_j)) ** 2)
 
 
-def resolution(lam, level):
-    """(θ order, γ panels, φ nodes) of a level: level 0 resolves the SRBF's azimuthal width λ' >= λ."""
-    panels = max(16, math.ceil(4.0 / lam))
-    n_phi = 1 << max(7, math.ceil(math.log2(12.0 / lam)))
+def azimuthal_width(lam, theta_j, x):
+    """The SRBF's narrowest azimuthal width over the θ nodes x, λ' = λ / sqrt(cos θi cos θj) (§4.2), at
+    most LAM_AZ_MAX: near the tangent pole λ' grows without bound and the azimuth needs few nodes."""
+    cc = float(np.max(np.cos(x), initial=0.0)) * math.cos(theta_j)
+    return lam / math.sqrt(max(cc, (lam / LAM_AZ_MAX) ** 2))
+
+
+def resolution(lam_az, level):
+    """(θ order, γ panels, φ nodes) of a level: level 0 resolves an azimuthal width lam_az (λ' >= λ)."""
+    panels = max(16, math.ceil(4.0 / lam_az))
+    n_phi = 1 << max(7, math.ceil(math.log2(12.0 / lam_az)))
     return THETA_ORDER << level, panels << level, n_phi << level
 
 
@@ -198,10 +206,11 @@ def _lobe_srbf(prm, lobe, angles, lam, level, method):
     """L_o of one lobe at one resolution level, (3,)."""
     theta_o, phi_o, theta_j, phi_j = angles
     alpha, beta = prm.lobe(lobe)
-    order, n_panels, n_phi = resolution(lam, level)
+    order = THETA_ORDER << level
     x, w = theta_rule(theta_o, theta_j, lam, alpha, beta, order, theta_kinks(prm, lobe, theta_o))
     if x.size == 0:
         return np.zeros(3)
+    _, n_panels, n_phi = resolution(azimuthal_width(lam, theta_j, x), level)
     theta_d = 0.5 * (theta_o - x)
     cc = np.cos(x) * math.cos(theta_j) / (lam * lam)
     if method == "h":
@@ -210,7 +219,7 @@ def _lobe_srbf(prm, lobe, angles, lam, level, method):
         inner = inner_h(marschner.MODES[lobe], prm, theta_d, f, n_panels, n_phi)
     else:
         inner = inner_phi(lobe, prm, theta_d, phi_o, phi_j, cc, n_phi)
-    outer = (w * prm.s_M * np.cos(x) ** 2 / np.maximum(np.cos(theta_d), marschner.COS_MIN) ** 2
+    outer = (w * prm.s_M * marschner.cosine_ratio(x, theta_d)
              * marschner.longitudinal(0.5 * (x + theta_o), alpha, beta) * srbf_theta(x, theta_j, lam))
     return outer @ inner
 
@@ -268,10 +277,10 @@ def srbf_reference(prm, xi, lam, u, v, wo, lobe, tol=1e-6, method=None, min_leve
             prev = cur
             if rel < tol:
                 break
-        order, n_panels, n_phi = resolution(lam, level)
-        info[t] = dict(level=level, rel_change=rel, converged=rel < tol, method=m,
-                       n_theta=theta_rule(angles[0], angles[2], lam, *prm.lobe(t), order,
-                                          theta_kinks(prm, t, angles[0]))[0].size,
+        x = theta_rule(angles[0], angles[2], lam, *prm.lobe(t), THETA_ORDER << level,
+                       theta_kinks(prm, t, angles[0]))[0]
+        _, n_panels, n_phi = resolution(azimuthal_width(lam, angles[2], x), level)
+        info[t] = dict(level=level, rel_change=rel, converged=rel < tol, method=m, n_theta=x.size,
                        n_gamma=n_panels * GAMMA_ORDER, n_phi=n_phi)
         total = total + cur
     return (total, info) if return_info else total

@@ -52,7 +52,7 @@ def theta_nodes(theta_j, lam):
 def _outer(x, theta_o, theta_j, lam):
     """cos^2 theta_i / cos^2 theta_d times the SRBF's latitude factor, at the nodes x."""
     theta_d = 0.5 * (theta_o - x)
-    return theta_d, np.cos(x) ** 2 / np.maximum(np.cos(theta_d), marschner.COS_MIN) ** 2 * srbf_theta(x, theta_j, lam)
+    return theta_d, marschner.cosine_ratio(x, theta_d) * srbf_theta(x, theta_j, lam)
 
 
 def global_reference(prm, theta_o, phi_o, theta_j, phi_j, lam, sigma_f2):

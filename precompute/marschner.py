@@ -338,6 +338,13 @@ def hair_angles(w, u, v):
     return theta, phi
 
 
+def cosine_ratio(theta_i, theta_d):
+    """cos^2(theta_i) / cos^2(theta_d), the factor S cos(theta_i) takes over d theta_i d phi_i (section 2.1):
+    exact, <= 4, and 4 in the limit at the double pole (theta_i = -theta_o = +-pi/2), where a cos(theta_d)
+    clamp would send it to 0."""
+    return np.minimum(np.cos(theta_i) ** 2 / np.maximum(np.cos(theta_d) ** 2, np.finfo(np.float64).tiny), 4.0)
+
+
 def scattering(wi, wo, u, v, prm, lobe=None):
     """S_t = s_M M_t(theta_h) N_t(theta_d, phi) / cos^2(theta_d), (..., 3) (section 2.1); lobe None sums R+TT+TRT."""
     lobes = LOBES if lobe is None else (lobe,)

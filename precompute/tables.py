@@ -38,7 +38,9 @@ TAIL = 1e30                             # widths above this count as infinite (u
 Axis = collections.namedtuple("Axis", "name lo hi n")
 DELTA_C = Axis("delta", 0.0, math.pi, 128)
 U_C = Axis("u_lambda", U_MIN, 1.0, 64)
-THETA_D = Axis("abs_theta_d", 0.0, 0.47 * math.pi, 128)
+# |theta_d| up to pi/2, not §8's 0.47 pi: at the double pole (light along the tangent, view opposite)
+# |theta_d| -> pi/2, where E_R rises from 0.83 (at 0.47 pi) to 1; the clamp left such light 17 % dark.
+THETA_D = Axis("abs_theta_d", 0.0, 0.5 * math.pi, 128)
 ETA = Axis("eta", 1.1, 2.5, 64)
 ANGLE_F = Axis("mu_or_delta", 0.0, math.pi, 64)
 U_F = Axis("u_lambda", U_MIN, 1.0, 64)

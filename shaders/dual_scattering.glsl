@@ -233,9 +233,7 @@ vec3 smooth_integrand(int lobe, GlobalLobe g, float x, float theta_o, float thet
 {
   float theta_d = 0.5 * (theta_o - x);
   float kappa_p = srbf_azimuthal_kappa(lam_j, cos(x), cos(theta_j));
-  float cd = max(cos(theta_d), COS_MIN);
-  float ratio = min(cos(x) * cos(x) / (cd * cd), RATIO_MAX);
-  return global_inner(lobe, g, kappa_p) * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
+  return global_inner(lobe, g, kappa_p) * cosine_ratio(x, theta_d) * srbf_theta_correction(x, theta_j, lam_j, wide);
 }
 
 /* the quadrature of smooth_lobe_srbf on [xa, xb] with n segments, every channel against its own Gaussian

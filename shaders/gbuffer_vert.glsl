@@ -13,7 +13,9 @@ void main()
   v_nrm = a_nrm;
   v_pos = a_pos;
   v_sigma = a_sigma;
-  v_lobe = a_lobe;
+  v_shift = a_shift;
+  v_width = a_width;
+  v_optics = a_optics;
   v_scatter = a_scatter;
   gl_Position = u_view_proj * vec4(a_pos + side * (a_side * half_width), 1.0);
 }

@@ -5,6 +5,8 @@
 #define LOG_B_MIN -9.21034037197618
 #define WIDE_SRBF 0.5
 #define RATIO_MAX 4.0
+#define COS2_D_MIN 1.0e-12
+#define KAPPA_AZ_MIN 1.0e-12
 #define EXP_MAX 80.0
 #define MAX_SEGMENTS 8
 #define KAPPA_POINT 1.0e6
@@ -52,14 +54,21 @@ vec3 quadrature_window(float mu3, float lam3, float cap)
   float lo = mu3 - 3.0 * lam3;
   float hi = mu3 + 3.0 * lam3;
   bool clipped = (lo < -HALF_PI) || (hi > HALF_PI);
-  float n = min((lam3 < 0.05) ? 2.0 : (((lam3 >= 0.3) || clipped) ? 8.0 : 4.0), cap);
+  float n = min(((lam3 >= 0.3) || clipped) ? 8.0 : ((lam3 < 0.05) ? 2.0 : 4.0), cap);
   return vec3(max(lo, -HALF_PI), min(hi, HALF_PI), n);
 }
 
-/* §4.2: sharpness 2 / lam'^2 of the SRBF's azimuthal factor */
+/* §4.2: sharpness 2 / lam'^2 of the SRBF's azimuthal factor, no cosine clamp (uniform at the pole) */
 float srbf_azimuthal_kappa(float lam_j, float cos_theta_i, float cos_theta_j)
 {
-  return 2.0 * max(cos_theta_i, COS_MIN) * max(cos_theta_j, COS_MIN) / (lam_j * lam_j);
+  return max(2.0 * max(cos_theta_i, 0.0) * max(cos_theta_j, 0.0) / (lam_j * lam_j), KAPPA_AZ_MIN);
+}
+
+/* §2.1: cos^2 theta_i / cos^2 theta_d <= 4, its limit 4 at the double pole */
+float cosine_ratio(float x, float theta_d)
+{
+  float cd2 = cos(theta_d) * cos(theta_d);
+  return (cd2 < COS2_D_MIN) ? RATIO_MAX : min(cos(x) * cos(x) / cd2, RATIO_MAX);
 }
 
 /* §5.3: int a g^c(phi_i; phi_o - mu, kappa) g^c(phi_i; phi_j, kappa') dphi_i */
@@ -207,9 +216,7 @@ vec3 lobe_integrand(int lobe, HairParams prm, float x, float theta_o, float thet
   float theta_d = 0.5 * (theta_o - x);
   vec3 inner = lobe_inner(lobe, prm, theta_d, phi_o, phi_j, srbf_azimuthal_kappa(lam_j, cos(x), cos(theta_j)),
                           eta_s);
-  float cd = max(cos(theta_d), COS_MIN);
-  float ratio = min(cos(x) * cos(x) / (cd * cd), RATIO_MAX);
-  return inner * ratio * srbf_theta_correction(x, theta_j, lam_j, wide);
+  return inner * cosine_ratio(x, theta_d) * srbf_theta_correction(x, theta_j, lam_j, wide);
 }
 
 /* §2.8: eta*(phi_h) at phi_h = (phi_j + phi_o) / 2; a variant without ECCENTRIC (bit 1024: no

@@ -178,15 +178,17 @@ def test_solo_shows_one_term_in_the_viewport_and_batch_keeps_all(registered):
 
 
 def test_attribute_mappings_drive_strand_parameters(registered):
-    """A painted float drives melanin through its range mapping (Cycles' formula per strand), another the
-    width scale; a mapping of a missing attribute warns and changes nothing; the built-in names still work."""
+    """A painted float drives melanin through its range mapping (Cycles' formula per strand), the width
+    scale, one lobe's shift scale and the glint; a lobe's own scale multiplies the common one; a mapping
+    of a missing attribute warns and changes nothing; the built-in names still work."""
     import numpy as np
     from hair_lookdev.addon import extract, groom
     from hair_lookdev.precompute import principled
     pos, offsets, radius = groom.straight_groom(4)
     obj = groom.make_curves_object("Mapped", pos, offsets, radius, attributes={
         "paint": ('CURVE', np.array([0.0, 5.0, 10.0, 20.0])), "ior": ('CURVE', np.full(4, 1.6)),
-        "eccentricity": ('CURVE', np.array([0.0, 0.3, 0.8, 1.0])), "density_back_scale": ('CURVE', np.full(4, -2.0))})
+        "eccentricity": ('CURVE', np.array([0.0, 0.3, 0.8, 1.0])), "density_back_scale": ('CURVE', np.full(4, -2.0)),
+        "width_scale_trt": ('CURVE', np.full(4, 0.5))})
     look = obj.hair_look
     look.melanin_redness = 0.2
     m = look.attribute_maps.add()
@@ -195,6 +197,8 @@ def test_attribute_mappings_drive_strand_parameters(registered):
     w.attribute, w.target, w.to_min, w.to_max = "paint", 'WIDTH', 1.0, 3.0
     g = look.attribute_maps.add()
     g.attribute, g.target, g.from_max, g.to_min, g.to_max = "paint", 'GLINT', 10.0, 0.0, 4.0
+    tt = look.attribute_maps.add()
+    tt.attribute, tt.target, tt.from_max, tt.to_min, tt.to_max = "paint", 'SHIFT_TT', 10.0, 1.0, -1.0
     missing = look.attribute_maps.add()
     missing.attribute, missing.target = "no_such_attribute", 'SHIFT'
     with warnings.catch_warnings(record=True) as caught:
@@ -205,10 +209,13 @@ def test_attribute_mappings_drive_strand_parameters(registered):
     for strand, melanin in zip(first, (0.1, 0.5, 0.9, 0.9)):    # 0 -> 0.1, 5 -> 0.5, 10 and 20 (clamped) -> 0.9
         np.testing.assert_allclose(geom.sigma[strand, :3], principled.melanin_absorption(melanin, 0.2), rtol=1e-5)
     assert np.all(geom.sigma[:, 3] == 1.0)
-    np.testing.assert_allclose(geom.lobe[first, 1], (1.0, 3.0, 3.0, 3.0))   # width: 0 -> 1, >= 1 -> 3
-    np.testing.assert_allclose(geom.lobe[:, 0], 1.0)                      # the missing shift attribute: no change
-    np.testing.assert_allclose(geom.lobe[:, 2], 1.6, rtol=1e-6)           # built-in "ior" name, unmapped
-    np.testing.assert_allclose(geom.lobe[first, 3], (0.0, 0.5, 0.8, 1.0))   # eccentricity: 0 keeps, clamped >= 0.5
+    np.testing.assert_allclose(geom.width[first, 0], (1.0, 3.0, 3.0, 3.0))  # width: 0 -> 1, >= 1 -> 3
+    np.testing.assert_allclose(geom.width[first, 1], (1.0, 3.0, 3.0, 3.0))
+    np.testing.assert_allclose(geom.width[first, 2], (0.5, 1.5, 1.5, 1.5))  # times the built-in TRT scale
+    np.testing.assert_allclose(geom.shift[first, 1], (1.0, 0.0, -1.0, -1.0))  # TT shift: 1 -> -1, flipped
+    np.testing.assert_allclose(geom.shift[:, [0, 2]], 1.0)                # the missing shift attribute: no change
+    np.testing.assert_allclose(geom.optics[:, 0], 1.6, rtol=1e-6)         # built-in "ior" name, unmapped
+    np.testing.assert_allclose(geom.optics[first, 1], (0.0, 0.5, 0.8, 1.0))  # eccentricity: 0 keeps, clamped >= 0.5
     np.testing.assert_allclose(geom.scatter[first, 0], (0.0, 2.0, 4.0, 4.0))   # glint scale from the paint
     np.testing.assert_allclose(geom.scatter[:, 1:3], 1.0)                 # caustic width, d_f: no change
     np.testing.assert_allclose(geom.scatter[:, 3], 0.0)                   # a negative d_b scale is clamped to 0

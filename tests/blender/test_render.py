@@ -183,7 +183,7 @@ def test_an_attribute_of_the_wrong_type_is_ignored_with_a_warning(clean_scene):
         warnings.simplefilter("always")
         geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
     assert any("'ior'" in str(w.message) and issubclass(w.category, ExtractionWarning) for w in caught)
-    np.testing.assert_array_equal(geom.lobe[:, 2], 0.0)        # the global IOR stays in force
+    np.testing.assert_array_equal(geom.optics[:, 0], 0.0)      # the global IOR stays in force
 
 
 def test_ten_million_points_are_refused_before_anything_is_read(clean_scene):
@@ -225,7 +225,7 @@ def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer
     for ecc, per_strand, expected in ((1.0, None, 0), (0.85, None, ECCENTRIC_BIT), (1.0, 0.7, ECCENTRIC_BIT)):
         geom = round_fibres
         if per_strand is not None:
-            geom.lobe[::16, 3] = per_strand
+            geom.optics[::16, 1] = per_strand
         renderer.set_geometry(geom, key="ecc")
         renderer.set_lighting(HairParams(ecc=ecc), LIGHTS, multiple=False, shadows=False)
         renderer.render(vp, eye, 16, 16, pf, key="ecc")

@@ -135,16 +135,17 @@ def test_per_pixel_absorption_override(renderer, tabs):
             np.testing.assert_allclose(got[i], ref, rtol=RTOL, atol=1e-6 * max(ref.max(), 1e-30))
 
 
-def test_per_pixel_eccentricity_glint_caustic_and_densities(renderer, tabs):
-    """Per-strand eccentricity (override), glint, caustic width and d_b scales reach the shader per pixel:
-    single scattering and multiple scattering (V = 1, n = 0: the local backscatter) against the twins run
-    with each pixel's parameters."""
+def test_per_pixel_strand_parameters(renderer, tabs):
+    """Per-strand shift and width scales of each lobe, IOR and eccentricity overrides, glint, caustic width
+    and d_b scales reach the shader per pixel: single scattering and multiple scattering (V = 1, n = 0:
+    the local backscatter) against the twins run with each pixel's parameters."""
     rng = np.random.default_rng(6)
     h, w = 6, 10
     u, v, wo = random_gbuffer(rng, h, w)
-    lobe = np.zeros((h, w, 4), np.float32)
-    lobe[..., :2] = 1.0
-    lobe[..., 3] = np.where(rng.random((h, w)) < 0.2, 0.0, rng.uniform(0.5, 1.0, (h, w)))    # 0: the look's
+    shift = rng.uniform(-1.5, 1.5, (h, w, 3)).astype(np.float32)
+    width = rng.uniform(0.3, 2.5, (h, w, 3)).astype(np.float32)
+    optics = np.stack([np.where(rng.random((h, w)) < 0.3, 0.0, rng.uniform(1.3, 2.0, (h, w))),     # 0: the look's
+                       np.where(rng.random((h, w)) < 0.2, 0.0, rng.uniform(0.5, 1.0, (h, w)))], -1).astype(np.float32)
     scatter = np.ones((h, w, 4), np.float32)
     scatter[..., 0] = rng.uniform(0.0, 3.0, (h, w))
     scatter[..., 1] = rng.uniform(0.3, 2.0, (h, w))
@@ -156,13 +157,15 @@ def test_per_pixel_eccentricity_glint_caustic_and_densities(renderer, tabs):
     renderer.set_lighting(prm, lights, multiple=True, shadows=False)
     renderer.ms_half_rate = False
     try:
-        images = renderer.shade_gbuffer(u, v, wo, lobe=lobe, scatter=scatter)
+        images = renderer.shade_gbuffer(u, v, wo, shift=shift, width=width, optics=optics, scatter=scatter)
     finally:
         renderer.ms_half_rate = True
     for i in range(0, h * w, 7):
-        lo, sc = lobe.reshape(-1, 4)[i], scatter.reshape(-1, 4)[i]
-        p = dataclasses.replace(prm, ecc=float(lo[3]) or prm.ecc, k_G=prm.k_G * float(sc[0]),
-                                w_c=prm.w_c * float(sc[1]), d_b=min(prm.d_b * float(sc[3]), 1.0))
+        sh, wd, op, sc = (a.reshape(-1, a.shape[-1])[i].astype(float) for a in (shift, width, optics, scatter))
+        lobes = {f"{kind}_{t}": getattr(prm, f"{kind}_{t}") * k
+                 for kind, scale in (("alpha", sh), ("beta", wd)) for t, k in zip(LOBES, scale)}
+        p = dataclasses.replace(prm, **lobes, eta=op[0] or prm.eta, ecc=op[1] or prm.ecc, k_G=prm.k_G * sc[0],
+                                w_c=prm.w_c * sc[1], d_b=min(prm.d_b * sc[3], 1.0))
         frame = [a.reshape(-1, 3)[i:i + 1].astype(np.float64) for a in (u, v, wo)]
         ref = dual_scattering.shade(p, tabs, lights, *frame, np.ones((1, 2)), np.zeros((1, 2)), shadows=False)
         for t in LOBES + ("MS",):

@@ -1,5 +1,5 @@
 """Issue 7 on the GPU: the GLSL stress sweep (at least 100,000 pixel cases with per-pixel absorption,
-roughness, shift and IOR, lights and views along the tangent, bandwidths 0.001 to 4) and a long
+roughness, shifts and IOR, lights and views along the tangent, bandwidths 0.001 to 4) and a long
 session (parameter, groom and environment edits) with flat object counts, memory and frame time.
 ``-m stress`` runs the long variants."""
 import gc
@@ -23,8 +23,9 @@ def unit(x):
 
 def stress_gbuffer(rng, h, w, axes):
     """Random frames and views; a tenth of the pixels with the tangent on a light axis, a tenth with the
-    view along the tangent; per-pixel absorption 0-50, width scale for beta 0.1-60 deg, shift scale,
-    IOR 1.01-3, eccentricity 0.5-1 (or the look's), glint, caustic-width and density scales 0-10."""
+    view along the tangent; per-pixel absorption 0-50, per-lobe shift scales -2 to 2 and width scales 0
+    to 4 (beta clamped to 0.1-60 deg), IOR 1.01-3, eccentricity 0.5-1 (or the look's), glint,
+    caustic-width and density scales 0-10."""
     u = unit(rng.normal(size=(h, w, 3)))
     pick = rng.random((h, w))
     u[pick < 0.1] = axes[rng.integers(0, len(axes), np.sum(pick < 0.1))]
@@ -34,13 +35,12 @@ def stress_gbuffer(rng, h, w, axes):
     sigma = np.zeros((h, w, 4), np.float32)
     sigma[..., :3] = rng.choice(np.array([0.0, 1e-8, 0.1, 1.0, 5.0, 50.0]), (h, w, 3))
     sigma[..., 3] = 1.0
-    lobe = np.zeros((h, w, 4), np.float32)
-    lobe[..., 0] = rng.uniform(-2.0, 2.0, (h, w))
-    lobe[..., 1] = 10.0 ** rng.uniform(np.log10(0.03), np.log10(4.0), (h, w))
-    lobe[..., 2] = rng.uniform(1.01, 3.0, (h, w))
-    lobe[..., 3] = np.where(rng.random((h, w)) < 0.3, 0.0, rng.uniform(0.5, 1.0, (h, w)))
+    shift = rng.uniform(-2.0, 2.0, (h, w, 3))
+    width = np.where(rng.random((h, w, 3)) < 0.1, 0.0, 10.0 ** rng.uniform(np.log10(0.03), np.log10(4.0), (h, w, 3)))
+    optics = np.stack([rng.uniform(1.01, 3.0, (h, w)),
+                       np.where(rng.random((h, w)) < 0.3, 0.0, rng.uniform(0.5, 1.0, (h, w)))], -1)
     scatter = rng.choice(np.array([0.0, 0.5, 1.0, 3.0, 10.0], np.float32), (h, w, 4))
-    return u, v, wo, sigma, lobe, scatter
+    return u, v, wo, dict(sigma=sigma, shift=shift, width=width, optics=optics, scatter=scatter)
 
 
 def run_gpu_sweep(renderer, draws, h=200, w=256, seed=3):
@@ -54,8 +54,8 @@ def run_gpu_sweep(renderer, draws, h=200, w=256, seed=3):
         prm = HairParams(ecc=float(rng.uniform(0.5, 1.0)), k_G=float(rng.uniform(0, 10)),
                          d_f=float(rng.choice([0.0, 1.0])), d_b=float(rng.choice([0.0, 1.0])))
         renderer.set_lighting(prm, lights)
-        u, v, wo, sigma, lobe, scatter = stress_gbuffer(rng, h, w, axes)
-        images = renderer.shade_gbuffer(u, v, wo, sigma, lobe, scatter)
+        u, v, wo, strands = stress_gbuffer(rng, h, w, axes)
+        images = renderer.shade_gbuffer(u, v, wo, **strands)
         for name in OUTPUTS:
             x = images[name][..., :3]
             bad = ~np.isfinite(x) | (x < 0.0)

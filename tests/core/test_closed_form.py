@@ -96,6 +96,23 @@ def test_grazing_and_pole_cases_stay_bounded(tabs, lam):
         assert rel_l2 <= GRAZING_BUDGET[t]
 
 
+def test_light_on_the_tangent_with_the_view_opposite(tabs):
+    """The double pole (issue 7): a narrow light exactly along the tangent, the view 0, 1 and 10 mrad from
+    the opposite direction, in float32 like the shader.  There cos theta_i and cos theta_d vanish together
+    and the SRBF's azimuthal factor turns uniform; the summed lobes stay within -15 % / +10 % of the
+    ground truth (before the pole handling of srbf_azimuthal_kappa, cosine_ratio, quadrature_window and
+    the table range they were 0.31-0.48x)."""
+    ratios = {}
+    for lam, eps in itertools.product((0.003, 0.03), (0.0, 1e-3, 1e-2)):
+        theta_o = -0.5 * math.pi + eps
+        got = sum(closed_form_single(tabs, theta_o, 0.5 * math.pi, 0.0, lam, dtype=np.float32).values())
+        ref = sum(reference_single(theta_o, 0.5 * math.pi, 0.0, lam, t) for t in LOBES)
+        ratios[lam, eps] = float(got[0] / ref[0])
+    print("\nclosed form / ground truth at the double pole: "
+          + "  ".join(f"lam {lam} view {eps * 1e3:.0f} mrad: {r:.3f}" for (lam, eps), r in ratios.items()))
+    assert all(0.85 <= r <= 1.1 for r in ratios.values()), ratios
+
+
 def test_wide_and_narrow_paths_agree_at_the_switch(tabs):
     """§15: the wide-SRBF path (lambda > 0.5) and the narrow path agree within 3 % at lambda = 0.5."""
     below, above = 0.5, math.nextafter(0.5, 1.0)

@@ -45,8 +45,8 @@ def latlong_map(h, w):
 @pytest.mark.parametrize("lam", [0.01, 0.05, 0.3, 1.0, 5.0])
 @pytest.mark.parametrize("theta_j", [-1.4, -0.3, 0.0, 0.9, 0.5 * math.pi])
 def test_grid_integrates_the_srbf_alone(lam, theta_j):
-    order, _, n_phi = gt.resolution(lam, 1)
-    x, wx = gt.theta_rule(0.2, theta_j, lam, 0.0, 10.0, order)      # beta = 10: no M window
+    x, wx = gt.theta_rule(0.2, theta_j, lam, 0.0, 10.0, gt.THETA_ORDER << 1)      # beta = 10: no M window
+    _, _, n_phi = gt.resolution(gt.azimuthal_width(lam, theta_j, x), 1)
     phi, wp = gt.periodic_trapezoid(0.7, n_phi)
     xi = direction(theta_j, 0.7)
     g = srbf_value(direction(x[:, None], phi[None, :]), xi, lam)

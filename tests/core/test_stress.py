@@ -1,17 +1,24 @@
 """Numerical stress (issue 7): a seeded sweep of parameter and direction combinations over the model's
 full ranges and beyond, through the numpy twins of single and multiple scattering in float32.  Zero NaN
 or Inf, zero negative radiance, and radiance bounded by the light's energy times the model's largest
-scattering value: L <= 2 E_j S_max (single + multiple), E_j = c_j int G dw, S_max = s_M RATIO_MAX N_max /
+scattering value.
+
+The bound: over d theta_i d phi_i the hair's integrand is s_M sum_t M_t N_t cos^2 theta_i / cos^2 theta_d
+with the ratio <= 4, so L <= 2 c_j S_max P_j (single + multiple), S_max = s_M RATIO_MAX N_max /
 (sqrt(2 pi) beta_min) with the azimuthal peak bound N_max = 2 + 1 / (4 (1 - 1/eta)) (TT's peak without
-Fresnel loss) + 2 k_G dh_M / (sqrt(2 pi) w_c) (the glints).  The default run covers 100,000
-combinations; ``-m stress`` runs 1,000,000.  (The far-field model has no offset h: h = +-1 does not
-apply.)"""
+Fresnel loss) + 2 k_G dh_M / (sqrt(2 pi) w_c) (the glints), and P_j = int G dtheta dphi = int G dw / cos
+theta the light's area in that chart (scipy quadrature).  P_j is E_j = int G dw over cos theta_j for a
+narrow light off the tangent, and sqrt(pi) / lam times E_j on it: a bound in E_j alone fails there (the
+closed form and the ground truth reach 4x it with the light on the tangent and the view opposite).  The
+default run covers 100,000 combinations; ``-m stress`` runs 1,000,000.  (The far-field model has no
+offset h: h = +-1 does not apply.)"""
 import math
 
 import numpy as np
 import pytest
+from scipy import integrate, special
 
-from hair_lookdev.precompute import closed_form, dual_scattering, srbf, tables
+from hair_lookdev.precompute import closed_form, dual_scattering, tables
 from hair_lookdev.precompute.params import DEG, LOBES, HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
 
@@ -53,6 +60,17 @@ def scattering_bound(prm):
     return prm.s_M * closed_form.RATIO_MAX * n_max / (math.sqrt(2 * math.pi) * beta_min)
 
 
+def chart_area(lam, theta_j):
+    """P_j = int G dtheta dphi of the module docstring: int g^c(theta; theta_j, lam) 2 pi I0e(2 cos theta
+    cos theta_j / lam^2) dtheta over [-pi/2, pi/2] (ALGORITHM.md §4.2's exact separation)."""
+    def f(theta):
+        g = math.exp(-4.0 * math.sin(0.5 * (theta - theta_j)) ** 2 / lam ** 2)
+        return g * 2.0 * math.pi * special.i0e(2.0 * math.cos(theta) * max(math.cos(theta_j), 0.0) / lam ** 2)
+    lo, hi = max(-0.5 * math.pi, theta_j - 12.0 * lam), min(0.5 * math.pi, theta_j + 12.0 * lam)
+    points = [p for p in theta_j + lam * np.array([-2.0, -1.0, 0.0, 1.0, 2.0]) if lo < p < hi]
+    return integrate.quad(f, lo, hi, points=points or None, limit=200, epsabs=0.0, epsrel=1e-8)[0]
+
+
 def run_sweep(tabs, n_sets, seed=7):
     rng = np.random.default_rng(seed)
     worst, combos = 0.0, 0
@@ -67,12 +85,12 @@ def run_sweep(tabs, n_sets, seed=7):
         count = rng.choice(np.array([0.0, 1e-4, 0.5, 1.0, 10.0, 500.0, 1e4], F32), (POINTS, 1))
         with np.errstate(all="ignore"):
             out = dual_scattering.shade(prm, tabs, lights, u, v, wo, vis, count)
-        energy = float(srbf.srbf_integral(lam))
+        area = chart_area(lam, math.asin(float(np.clip(axis[2], -1.0, 1.0))))
         for name, x in out.items():
             bad = ~np.isfinite(x) | (x < 0.0)
             assert not bad.any(), (name, prm, lam, int(bad.sum()))
         total = sum(out[t] for t in LOBES + ("MS",))
-        worst = max(worst, float(total.max()) / (2.0 * energy * scattering_bound(prm)))
+        worst = max(worst, float(total.max()) / (2.0 * area * scattering_bound(prm)))
         combos += POINTS
     return combos, worst
 
@@ -84,12 +102,12 @@ def tabs():
 
 def test_stress_sweep(tabs):
     combos, worst = run_sweep(tabs, 100)
-    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 E_j S_max) = {worst:.3f} (bound 1)")
+    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 c_j S_max P_j) = {worst:.3f} (bound 1)")
     assert combos >= 100_000 and worst < 1.0
 
 
 @pytest.mark.stress
 def test_stress_sweep_long(tabs):
     combos, worst = run_sweep(tabs, 1000, seed=8)
-    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 E_j S_max) = {worst:.3f} (bound 1)")
+    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 c_j S_max P_j) = {worst:.3f} (bound 1)")
     assert worst < 1.0

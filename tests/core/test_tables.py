@@ -249,7 +249,7 @@ def test_edges_hit_first_and_last_texels(tables):
     assert np.array_equal(tables.h_tt(3.0, 1.6), lay["h_tt"][-1, -1, :3])
     assert np.array_equal(tables.h_trt(3.0, -1.6), lay["h_trt"][-1, -1, :3])
     assert tables.w_trt(0.5, 0.0) == lay["h_trt"][0, 0, 3]
-    assert np.array_equal(tables.r_k(2.5, 0.47 * PI)[:4], lay["r_0"][-1, -1])
+    assert np.array_equal(tables.r_k(2.5, 0.5 * PI)[:4], lay["r_0"][-1, -1])
     assert tables.phi_f(0.0, 1e-9) == lay["phi_psi"][0, 0, 0]
     assert tables.phi_f(PI, 1e12) == lay["phi_psi"][-1, -1, 0]
     assert tables.psi(1e-9, PI) == lay["phi_psi"][0, -1, 1]
