@@ -678,5 +678,5 @@ class HairRenderer:
                     texture(shift, scatter[..., 1]),
                     texture(np.where(sigma[..., 3:] > 0.5, sigma[..., :3], -1.0), optics[..., 0]),
                     texture(width, optics[..., 1]), texture(-np.asarray(view, np.float32), scatter[..., 2]),
-                    texture(np.full((h, w, 3), OPAQUE_TAU), np.zeros((h, w))))
+                    texture(np.pad(np.full((h, w, 1), OPAQUE_TAU), ((0, 0), (0, 0), (0, 2))), np.zeros((h, w))))
         return self._read(self._shade(textures, w, h, (0.0, 0.0, 0.0, 1.0))[0], w, h)

@@ -251,7 +251,7 @@ def shade_lobe_directional(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, si
     inner = lobe_inner(lobe, prm, tables, theta_d, phi_o[..., None], phi_j[..., None], kappa_p, sigma_a,
                        eta_s[..., None])[..., 0, :] / circ_integral_kappa(kappa_p)
     cd = np.maximum(np.cos(theta_d[..., 0]), COS_MIN)
-    return (m * np.cos(theta_j) / (cd * cd))[..., None] * inner
+    return (m * np.maximum(np.cos(theta_j), 0.0) / (cd * cd))[..., None] * inner   # float32 cos(pi/2) < 0
 
 
 def shade(prm, tables, lights, u, v, wo, lobes=LOBES, cap=MAX_SEGMENTS):

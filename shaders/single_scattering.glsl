@@ -267,5 +267,5 @@ vec3 shade_lobe_directional(int lobe, HairParams prm, float theta_o, float phi_o
   float eta_s = eccentric_eta(prm, phi_o, phi_j);
   vec3 inner = lobe_inner(lobe, prm, theta_d, phi_o, phi_j, KAPPA_POINT, eta_s) / circ_integral_kappa(KAPPA_POINT);
   float cd = max(cos(theta_d), COS_MIN);
-  return m * cos(theta_j) / (cd * cd) * inner;
+  return m * max(cos(theta_j), 0.0) / (cd * cd) * inner;   /* float32 cos(pi/2) < 0 */
 }

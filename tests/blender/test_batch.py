@@ -81,6 +81,23 @@ def test_help_exits_zero(capsys):
     assert "--frames" in capsys.readouterr().out
 
 
+def test_blender_cli_command_is_registered_and_renders_the_open_scene(blend_file, tmp_path):
+    """``blender -b scene.blend -c hair_lookdev render ...``: registering the add-on registers the command
+    with bpy.utils.register_cli_command, and its handler (what Blender calls with the arguments after the
+    command name, the file already open) renders the open scene; unregistering removes it.  (This machine
+    has the bpy module only, which never parses ``-c``: the handler is called as Blender would.)"""
+    bpy.ops.wm.open_mainfile(filepath=blend_file)
+    hair_lookdev.register()
+    assert cli._cli_handle is not None
+    out = str(tmp_path / "cli")
+    assert cli.blender_command(["render", "--frames", "2-2", "--resolution", "32x32", "--output", out,
+                                "--lights", "4"]) == 0
+    assert os.path.isfile(os.path.join(out, "frame_0002.exr"))
+    assert cli.blender_command(["render", "--frames", "9-1", "--output", out]) == 1
+    hair_lookdev.unregister()
+    assert cli._cli_handle is None
+
+
 def test_an_interrupted_batch_leaves_complete_frames_and_resumes(blend_file, tmp_path, monkeypatch):
     """Ctrl-C while frame 2's EXR is half written: frame 1 is complete, frame 2 is absent (no partial or
     temporary file); --skip-existing then renders 2 and 3 and keeps 1."""

@@ -13,6 +13,7 @@ import pytest
 from hair_lookdev.addon import extract, groom
 from hair_lookdev.addon.opacity_maps import ShadowSettings
 from hair_lookdev.addon.renderer import OUTPUTS, HairRenderer
+from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.params import HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
 
@@ -47,13 +48,16 @@ def run_gpu_sweep(renderer, draws, h=200, w=256, seed=3):
     rng = np.random.default_rng(seed)
     axes = unit(rng.normal(size=(6, 3)))
     axes[0], axes[1] = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
-    lights = SRBFLights(axes.astype(np.float32), np.array([0.001, 0.01, 0.3, 1.0, 2.0, 4.0], np.float32),
-                        rng.uniform(0.0, 3.6e4, (6, 3)).astype(np.float32))
+    amp = rng.uniform(0.0, 3.6e4, (6, 3)).astype(np.float32)
+    lights = SRBFLights(axes.astype(np.float32), np.array([0.001, 0.01, 0.3, 1.0, 2.0, 4.0], np.float32), amp)
+    points = DirectionalLights(axes.astype(np.float32), np.zeros(6, np.float32), amp)
     cases = 0
     for d in range(draws):
         prm = HairParams(ecc=float(rng.uniform(0.5, 1.0)), k_G=float(rng.uniform(0, 10)),
                          d_f=float(rng.choice([0.0, 1.0])), d_b=float(rng.choice([0.0, 1.0])))
-        renderer.set_lighting(prm, lights)
+        directional = d % 3 == 2                     # every third draw: the same axes as directional lights
+        renderer.set_lighting(prm, points if directional else lights, multiple=not directional,
+                              shadows=not directional)
         u, v, wo, strands = stress_gbuffer(rng, h, w, axes)
         images = renderer.shade_gbuffer(u, v, wo, **strands)
         for name in OUTPUTS:
@@ -65,15 +69,15 @@ def run_gpu_sweep(renderer, draws, h=200, w=256, seed=3):
 
 
 def test_glsl_stress_sweep(renderer):
-    cases = run_gpu_sweep(renderer, 2)
-    print(f"GLSL: {cases} pixel cases x 6 lights, 0 NaN/Inf, 0 negative")
-    assert cases >= 100_000
+    cases = run_gpu_sweep(renderer, 3)
+    print(f"GLSL: {cases} pixel cases x 6 lights (a third of them directional), 0 NaN/Inf, 0 negative")
+    assert cases >= 150_000
 
 
 @pytest.mark.stress
 def test_glsl_stress_sweep_long(renderer):
-    cases = run_gpu_sweep(renderer, 20, seed=4)
-    print(f"GLSL: {cases} pixel cases x 6 lights, 0 NaN/Inf, 0 negative")
+    cases = run_gpu_sweep(renderer, 21, seed=4)
+    print(f"GLSL: {cases} pixel cases x 6 lights (a third of them directional), 0 NaN/Inf, 0 negative")
 
 
 def soak(tabs, params, grooms, environments):

@@ -9,8 +9,11 @@ with the ratio <= 4, so L <= 2 c_j S_max P_j (single + multiple), S_max = s_M RA
 Fresnel loss) + 2 k_G dh_M / (sqrt(2 pi) w_c) (the glints), and P_j = int G dtheta dphi = int G dw / cos
 theta the light's area in that chart (scipy quadrature).  P_j is E_j = int G dw over cos theta_j for a
 narrow light off the tangent, and sqrt(pi) / lam times E_j on it: a bound in E_j alone fails there (the
-closed form and the ground truth reach 4x it with the light on the tangent and the view opposite).  The
-default run covers 100,000 combinations; ``-m stress`` runs 1,000,000.  (The far-field model has no
+closed form and the ground truth reach about 4x it with the light on the tangent and the view
+opposite).  A directional light of power c_j (single scattering) gives c_j s_M M_t N_t cos theta_j /
+max(cos theta_d, COS_MIN)^2 with cos theta_j <= 2 cos theta_d, so P_j = 2 / (RATIO_MAX COS_MIN) for it.
+Each parameter set shades one SRBF and one directional light on the same axis: the default run covers
+200,000 combinations; ``-m stress`` runs 2,000,000.  (The far-field model has no
 offset h: h = +-1 does not apply.)"""
 import math
 
@@ -19,11 +22,13 @@ import pytest
 from scipy import integrate, special
 
 from hair_lookdev.precompute import closed_form, dual_scattering, tables
+from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.params import DEG, LOBES, HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
 
 F32 = np.float32
 POINTS = 1000               # directions, visibilities and counts per parameter set
+DIRECTIONAL_AREA = 2.0 / (closed_form.RATIO_MAX * closed_form.COS_MIN)   # P_j of a directional light (docstring)
 
 
 def unit(x):
@@ -73,7 +78,7 @@ def chart_area(lam, theta_j):
 
 def run_sweep(tabs, n_sets, seed=7):
     rng = np.random.default_rng(seed)
-    worst, combos = 0.0, 0
+    worst, worst_point, combos = 0.0, 0.0, 0
     for _ in range(n_sets):
         prm = random_params(rng).validate()
         axis = unit(rng.normal(size=3))
@@ -91,8 +96,15 @@ def run_sweep(tabs, n_sets, seed=7):
             assert not bad.any(), (name, prm, lam, int(bad.sum()))
         total = sum(out[t] for t in LOBES + ("MS",))
         worst = max(worst, float(total.max()) / (2.0 * area * scattering_bound(prm)))
-        combos += POINTS
-    return combos, worst
+        with np.errstate(all="ignore"):
+            point = closed_form.shade(prm, tabs, DirectionalLights(axis[None].astype(F32), np.zeros(1, F32),
+                                                                   np.ones((1, 3), F32)), u, v, wo)
+        for name, x in point.items():
+            bad = ~np.isfinite(x) | (x < 0.0)
+            assert not bad.any(), ("directional " + name, prm, int(bad.sum()))
+        worst_point = max(worst_point, float(sum(point.values()).max()) / (DIRECTIONAL_AREA * scattering_bound(prm)))
+        combos += 2 * POINTS
+    return combos, worst, worst_point
 
 
 @pytest.fixture(scope="module")
@@ -100,14 +112,19 @@ def tabs():
     return tables.load_or_bake()[0]
 
 
+def report(combos, worst, worst_point):
+    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 c_j S_max P_j) = {worst:.3f} (SRBF), "
+          f"{worst_point:.1e} (directional); bound 1")
+
+
 def test_stress_sweep(tabs):
-    combos, worst = run_sweep(tabs, 100)
-    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 c_j S_max P_j) = {worst:.3f} (bound 1)")
-    assert combos >= 100_000 and worst < 1.0
+    combos, worst, worst_point = run_sweep(tabs, 100)
+    report(combos, worst, worst_point)
+    assert combos >= 200_000 and worst < 1.0 and worst_point < 1.0
 
 
 @pytest.mark.stress
 def test_stress_sweep_long(tabs):
-    combos, worst = run_sweep(tabs, 1000, seed=8)
-    print(f"{combos} combinations: 0 NaN/Inf, 0 negative; max L / (2 c_j S_max P_j) = {worst:.3f} (bound 1)")
-    assert worst < 1.0
+    combos, worst, worst_point = run_sweep(tabs, 1000, seed=8)
+    report(combos, worst, worst_point)
+    assert worst < 1.0 and worst_point < 1.0
