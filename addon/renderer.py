@@ -25,9 +25,11 @@ from .opacity_maps import Bounds, OpacityMaps, OpacityPasses, ShadowSettings
 from .paths import user_cache
 
 MAX_LIGHTS = 128
-VERTEX_ATTRIBUTES = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1), ("a_sigma", 4),
-                     ("a_shift", 3), ("a_width", 3), ("a_optics", 2), ("a_scatter", 4))   # ribbon vertex (float32)
-VERTEX_FLOATS = sum(n for _, n in VERTEX_ATTRIBUTES)
+# The ribbon vertex (float32 components): the strand geometry, then the per-strand parameters, uploaded
+# only for a groom that has any (HairGeometry.strand_parameters); the others draw from the first 11 floats
+VERTEX_CORE = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1))
+VERTEX_STRANDS = (("a_sigma", 4), ("a_shift", 3), ("a_width", 3), ("a_optics", 2), ("a_scatter", 4))
+VERTEX_FLOATS = sum(n for _, n in VERTEX_CORE + VERTEX_STRANDS)        # the budget assumes the full format
 LOD_STRIDES = (4, 2)               # far hair: every k-th strand, k times its optical depth ("Thin Far Hair")
 LOD_STRANDS_PER_PIXEL = 8.0        # ... while k x this many strands (estimated) share a pixel (bench/results/lod.md)
 GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 4.5M points)
@@ -88,6 +90,12 @@ class HairGeometry:
     @property
     def n_curves(self):
         return len(self.offsets) - 1
+
+    @property
+    def strand_parameters(self) -> bool:
+        """Whether any point overrides or scales a parameter (else the renderer uploads geometry only)."""
+        return bool(np.any(self.sigma[:, 3] > 0.0) or np.any(self.shift != 1.0) or np.any(self.width != 1.0)
+                    or np.any(self.optics != 0.0) or np.any(self.scatter != 1.0))
 
 
 class GroomSummary(collections.namedtuple("GroomSummary", "least_sigma d_f_scale d_b_scale eccentric n_curves")):
@@ -191,10 +199,11 @@ class HairRenderer:
         self.counters = Counters()
         self.shadow_settings = shadow_settings.validated()
         self._tables = tabs if tabs is not None else tables_mod.load_or_bake(user_cache())[0]
-        self._gbuffer_shader = self._compile_ribbons("hair G-buffer", "gbuffer_frag.glsl",
-                                                     ("o_tangent", "o_normal", "o_shift", "o_sigma", "o_width",
-                                                      "o_position"))
-        self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",))
+        self._gbuffer_shaders = {strands: self._compile_ribbons(
+            "hair G-buffer" + (" with strand parameters" if strands else ""), "gbuffer_frag.glsl",
+            ("o_tangent", "o_normal", "o_shift", "o_sigma", "o_width", "o_position"), strands)
+            for strands in (False, True)}
+        self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",), False)
         self._occluder_shader = self._compile_occluder()
         self._depth_prime_shader = self._compile_fullscreen("depth prime", "depth_prime_frag.glsl",
                                                             ("u_scene_depth",), (), ("o_tau",), True)
@@ -228,6 +237,7 @@ class HairRenderer:
         self.last_stride = 1            # the strand stride of the last frame
         self._last_eye = (0.0, 0.0, 1.0, 0.0)   # the eye of the last frame (read_gbuffer's views)
         self._summaries = {}            # key -> GroomSummary
+        self._strand_formats = {}       # key -> whether its vertices carry the per-strand parameters
         self.ms_skipped = {}            # key -> ms_weight of the objects whose MS pass the last frame skipped
         self._ms_weights = {}           # worst-case HairParams -> ms_weight
         self._versions = {}
@@ -240,30 +250,34 @@ class HairRenderer:
 
     # ---------------------------------------------------------------- shaders
 
-    def _compile_ribbons(self, name, fragment, outputs):
-        """A shader over the strand ribbons (shaders/gbuffer_vert.glsl) with the given fragment stage."""
+    def _compile_ribbons(self, name, fragment, outputs, strands):
+        """A shader over the strand ribbons (shaders/gbuffer_vert.glsl) with the given fragment stage, over
+        the full vertex (``strands``, with STRAND_PARAMETERS defined) or its geometry only."""
         import gpu
         info = gpu.types.GPUShaderCreateInfo()
         info.push_constant('MAT4', "u_view_proj")
         info.push_constant('VEC4', "u_eye")
         info.push_constant('VEC4', "u_pixel")
-        for slot, (attr, length) in enumerate(VERTEX_ATTRIBUTES):
+        for slot, (attr, length) in enumerate(VERTEX_CORE + (VERTEX_STRANDS if strands else ())):
             info.vertex_in(slot, 'FLOAT' if length == 1 else f'VEC{length}', attr)
-        io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io")
-        for kind, var in (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"),
-                          ('VEC4', "v_sigma"), ('VEC3', "v_shift"), ('VEC3', "v_width"), ('VEC2', "v_optics"),
-                          ('VEC4', "v_scatter")):
+        io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io" + ("_strands" if strands else ""))
+        varyings = (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"))
+        if strands:
+            varyings += (('VEC4', "v_sigma"), ('VEC3', "v_shift"), ('VEC3', "v_width"), ('VEC2', "v_optics"),
+                         ('VEC4', "v_scatter"))
+        for kind, var in varyings:
             io.smooth(kind, var)
         info.vertex_out(io)
-        return self._compile(name, info, outputs, "gbuffer_vert.glsl", (fragment,))
+        return self._compile(name, info, outputs, "gbuffer_vert.glsl", (fragment,),
+                             "#define STRAND_PARAMETERS\n" if strands else "")
 
     def _compile(self, name, info, outputs, vertex, fragments, prefix=""):
         """Finish a create-info (outputs: names of VEC4s or (type, name) pairs; the vertex file; the
-        fragment files after ``prefix``), compile and count it."""
+        fragment files; both stages after ``prefix``), compile and count it."""
         for slot, out in enumerate(outputs):
             kind, out = out if isinstance(out, tuple) else ('VEC4', out)
             info.fragment_out(slot, kind, out)
-        info.vertex_source(shader_source(vertex))
+        info.vertex_source(prefix + shader_source(vertex))
         info.fragment_source(prefix + shader_source(*fragments))
         self.counters.shader_compiles += 1
         return compile_shader(name, info)
@@ -353,11 +367,12 @@ class HairRenderer:
 
     def set_geometry(self, geom: HairGeometry, key=None) -> None:
         """Upload a groom under ``key`` (one per hair object): two ribbon vertices per point, two
-        triangles per segment."""
+        triangles per segment; the per-strand parameters only when it has any."""
         gpu = self._gpu
         n = len(geom.positions)
+        strands = geom.strand_parameters
         fmt = gpu.types.GPUVertFormat()
-        for name, length in VERTEX_ATTRIBUTES:
+        for name, length in VERTEX_CORE + (VERTEX_STRANDS if strands else ()):
             fmt.attr_add(id=name, comp_type='F32', len=length, fetch_mode='FLOAT')
         vbo = gpu.types.GPUVertBuf(fmt, 2 * n)
 
@@ -369,11 +384,11 @@ class HairRenderer:
         vbo.attr_fill("a_nrm", doubled(geom.normals))
         vbo.attr_fill("a_side", np.tile(np.array([-1.0, 1.0], np.float32), n))
         vbo.attr_fill("a_radius", doubled(geom.radius))
-        vbo.attr_fill("a_sigma", doubled(geom.sigma))
-        vbo.attr_fill("a_shift", doubled(geom.shift))
-        vbo.attr_fill("a_width", doubled(geom.width))
-        vbo.attr_fill("a_optics", doubled(geom.optics))
-        vbo.attr_fill("a_scatter", doubled(geom.scatter))
+        if strands:
+            for name, values in (("a_sigma", geom.sigma), ("a_shift", geom.shift), ("a_width", geom.width),
+                                 ("a_optics", geom.optics), ("a_scatter", geom.scatter)):
+                vbo.attr_fill(name, doubled(values))
+        self._strand_formats[key] = strands
         offsets = np.asarray(geom.offsets, np.int64)
         tris = _ribbon_indices(offsets)
         self._batches[key] = None if len(tris) == 0 else gpu.types.GPUBatch(
@@ -388,7 +403,8 @@ class HairRenderer:
 
     def drop_geometry(self, key) -> None:
         """Forget a groom (object deleted or look disabled) and its opacity maps."""
-        for table in (self._batches, self._lod_batches, self._bounds, self._maps, self._summaries, self.ms_skipped):
+        for table in (self._batches, self._lod_batches, self._bounds, self._maps, self._summaries,
+                      self._strand_formats, self.ms_skipped):
             table.pop(key, None)
 
     def opacity_maps(self, key=None):
@@ -613,7 +629,8 @@ class HairRenderer:
                 gpu.state.depth_test_set('LESS_EQUAL')
                 gpu.state.depth_mask_set(True)
                 gpu.state.blend_set('NONE')
-                self._draw_ribbons(self._gbuffer_shader, batch, view_proj, eye, pixel_factor, self.last_stride)
+                self._draw_ribbons(self._gbuffer_shaders[self._strand_formats[key]], batch, view_proj, eye,
+                                   pixel_factor, self.last_stride)
         gpu.state.depth_test_set('NONE')
         gpu.state.depth_mask_set(False)
         if self._lighting is None:

@@ -1,5 +1,6 @@
-/* G-buffer pass: camera-facing ribbons of real hair width, at least one pixel wide with the
- * coverage radius / half_width kept for strands thinner than a pixel. */
+/* Ribbon passes (G-buffer, coverage): camera-facing ribbons of real hair width, at least one pixel wide
+ * with the coverage radius / half_width kept for strands thinner than a pixel; the per-strand
+ * parameters pass through where the vertices carry them (STRAND_PARAMETERS). */
 void main()
 {
   vec3 to_eye = (u_eye.w > 0.5) ? u_eye.xyz - a_pos : u_eye.xyz;
@@ -12,10 +13,12 @@ void main()
   v_tan = a_tan;
   v_nrm = a_nrm;
   v_pos = a_pos;
+#ifdef STRAND_PARAMETERS
   v_sigma = a_sigma;
   v_shift = a_shift;
   v_width = a_width;
   v_optics = a_optics;
   v_scatter = a_scatter;
+#endif
   gl_Position = u_view_proj * vec4(a_pos + side * (a_side * half_width), 1.0);
 }

@@ -42,7 +42,8 @@ def render_object(renderer, obj, prm, size=64, half=0.5):
 
 
 def test_each_strand_renders_with_its_own_parameters(clean_scene, renderer, tabs):
-    """Per-curve absorption, shift and width scales and IOR, each strand against the numpy twin."""
+    """Per-curve absorption, shift and width scales (common and per lobe) and IOR, each strand against the
+    numpy twin."""
     xs = np.linspace(-0.36, 0.36, 5)
     pos, offsets, radius = vertical_strands(xs, 0.03)
     sigma = np.array([[0.0, 0.0, 0.0], [0.5, 1.0, 2.0], [2.0, 1.0, 0.5], [5.0, 0.2, 0.2], [0.1, 3.0, 8.0]],
@@ -50,9 +51,11 @@ def test_each_strand_renders_with_its_own_parameters(clean_scene, renderer, tabs
     shift = np.array([1.0, 0.5, 2.0, 1.0, -1.0], np.float32)
     width = np.array([1.0, 1.5, 0.6, 1.0, 2.0], np.float32)
     ior = np.array([0.0, 1.4, 1.7, 0.0, 1.55], np.float32)
+    shift_tt = np.array([1.0, 1.0, 0.5, -1.0, 1.5], np.float32)
+    width_trt = np.array([1.0, 0.5, 1.0, 2.0, 0.8], np.float32)
     obj = groom.make_curves_object("Dyed", pos, offsets, radius, attributes={
         "sigma_a": ('CURVE', sigma), "shift_scale": ('CURVE', shift), "width_scale": ('CURVE', width),
-        "ior": ('CURVE', ior)})
+        "ior": ('CURVE', ior), "shift_scale_tt": ('CURVE', shift_tt), "width_scale_trt": ('CURVE', width_trt)})
     base = HairParams()
     geom, images = render_object(renderer, obj, base)
     size = 64
@@ -65,14 +68,36 @@ def test_each_strand_renders_with_its_own_parameters(clean_scene, renderer, tabs
         pixel = images[t][row, cols]
         assert np.all(pixel[:, 3] > 0.99), "wide strands cover their pixels"
         for k in range(len(xs)):
+            own = {("alpha", "TT"): shift_tt[k], ("beta", "TRT"): width_trt[k]}     # the per-lobe scales
             p = HairParams(sigma_a=tuple(map(float, sigma[k])), eta=float(ior[k]) if ior[k] > 0 else base.eta,
-                           **{f"{q}_{lobe}": getattr(base, f"{q}_{lobe}") * float(scale)
+                           **{f"{q}_{lobe}": getattr(base, f"{q}_{lobe}") * float(scale) * float(own.get((q, lobe), 1.0))
                               for q, scale in (("alpha", shift[k]), ("beta", width[k]))
                               for lobe in ("R", "TT", "TRT")})
             ref = closed_form.shade(p, tabs, LIGHTS, u[k:k + 1], v[k:k + 1], wo[k:k + 1], (t,))[t][0]
             np.testing.assert_allclose(pixel[k, :3] / pixel[k, 3], ref, rtol=2e-3, atol=1e-7)
     tt = images["TT"][row, cols, :3]
     assert tt[0, 0] > 5 * tt[3, 0] and tt[4, 2] < tt[2, 2], "absorption differs per strand"
+
+
+def test_a_groom_without_strand_parameters_uploads_geometry_only(clean_scene, renderer, monkeypatch):
+    """No attribute sets a parameter: the vertices carry the 11 geometry floats only (not 27), and the
+    frame equals the one drawn from the full vertex with the neutral values."""
+    from hair_lookdev.addon.renderer import HairGeometry
+    geom = extract.hair_geometry(*vertical_strands(np.linspace(-0.3, 0.3, 7), 0.02))
+    assert not geom.strand_parameters
+    vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 48)
+    renderer.set_lighting(HairParams(), LIGHTS)
+    renderer.set_geometry(geom, key="plain")
+    assert renderer._strand_formats["plain"] is False
+    compact = renderer.render(vp, eye, 48, 48, pf, key="plain")
+    monkeypatch.setattr(HairGeometry, "strand_parameters", property(lambda self: True))
+    renderer.set_geometry(geom, key="plain")
+    assert renderer._strand_formats["plain"] is True
+    full = renderer.render(vp, eye, 48, 48, pf, key="plain")
+    renderer.drop_geometry("plain")
+    assert compact["TT"][..., 3].max() > 0.9
+    for t in compact:
+        np.testing.assert_allclose(compact[t], full[t], rtol=1e-6, atol=1e-9, err_msg=t)
 
 
 def test_geometry_nodes_hair_is_read_from_the_evaluated_object(clean_scene):
@@ -305,7 +330,7 @@ def test_a_renderer_freed_with_its_shader_bound_does_not_blank_the_next(tabs, gp
         old.set_geometry(geom)
         old.set_lighting(HairParams(), lights, multiple=False, shadows=False)
         old.render(view[0], view[1], 32, 32, view[2])
-        old._gbuffer_shader.bind()                    # what an interrupted frame or another caller leaves
+        old._gbuffer_shaders[False].bind()            # what an interrupted frame or another caller leaves
         del old
         gc.collect()
         new = HairRenderer(tabs)
