@@ -2,9 +2,10 @@
 
 ``draw_objects`` is the whole overlay and takes plain matrices, so tests call it offscreen (the bpy
 module never runs draw handlers).  Between redraws it keeps, per hair object, a geometry fingerprint
-(re-extract only when the evaluated groom or its transform changes) and the fitted lights (refit only
-when the environment changes; fits are cached by content); the parameters go to the uniform buffer
-only when they change.
+(re-extract only when the evaluated groom or its transform changes), taken again only after Blender
+reported the object updated (a depsgraph update, a frame change, undo): a camera move or a redraw
+reads no strand.  It also keeps the fitted lights (refit only when the environment changes; fits are
+cached by content); the parameters go to the uniform buffer only when they change.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ class LookdevState:
     def __init__(self):
         self.renderer = None
         self.geometry = {}          # object name -> fingerprint
+        self.stale = set()          # objects Blender updated since their fingerprint was taken
         self.lights = {}            # object name -> (environment key, SRBFLights, FitReport)
         self.lighting = {}          # object name -> (params, lights key, lobes, switches, culling) uploaded
         self.light_reports = {}     # object name -> (lights kept, fitted, dropped power fraction, merged)
@@ -42,6 +44,7 @@ class LookdevState:
 
     def forget(self, name):
         self.geometry.pop(name, None)
+        self.stale.discard(name)
         self.lights.pop(name, None)
         self.lighting.pop(name, None)
         self.light_reports.pop(name, None)
@@ -111,10 +114,12 @@ def lights_for(obj, scene):
 def sync_object(obj, scene, depsgraph):
     """Bring the renderer's buffers for ``obj`` up to date; returns the renderer."""
     renderer = STATE.renderer_get()
-    fp = _fingerprint(obj, depsgraph)
-    if STATE.geometry.get(obj.name) != fp:
-        renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
-        STATE.geometry[obj.name] = fp
+    if obj.name not in STATE.geometry or obj.name in STATE.stale:
+        fp = _fingerprint(obj, depsgraph)
+        if STATE.geometry.get(obj.name) != fp:
+            renderer.set_geometry(extract.hair_from_object(obj, depsgraph), key=obj.name)
+            STATE.geometry[obj.name] = fp
+        STATE.stale.discard(obj.name)
     lights, _ = lights_for(obj, scene)
     look = obj.hair_look
     lighting = (look.to_params(), id(lights), look.lobes(), look.multiple(), look.use_shadows, look.light_cull)
@@ -213,13 +218,32 @@ def _on_load(*_args):
     STATE.__init__()
 
 
+@bpy.app.handlers.persistent
+def _on_depsgraph_update(_scene, depsgraph):
+    """Objects whose evaluation Blender redid (geometry, transform, a look setting, a node group they
+    use) get their fingerprint taken again at the next draw."""
+    for update in depsgraph.updates:
+        if isinstance(update.id, bpy.types.Object):
+            STATE.stale.add(update.id.original.name)
+
+
+@bpy.app.handlers.persistent
+def _on_frame_or_undo(*_args):
+    """A frame change (animated or simulated hair) or an undo step: every groom is checked again."""
+    STATE.stale.update(STATE.geometry)
+
+
 _handle = None
+HANDLERS = (("load_post", _on_load), ("depsgraph_update_post", _on_depsgraph_update),
+            ("frame_change_post", _on_frame_or_undo), ("undo_post", _on_frame_or_undo),
+            ("redo_post", _on_frame_or_undo))
 
 
 def register():
     global _handle
     _handle = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), 'WINDOW', 'POST_VIEW')
-    bpy.app.handlers.load_post.append(_on_load)
+    for kind, handler in HANDLERS:
+        getattr(bpy.app.handlers, kind).append(handler)
 
 
 def unregister():
@@ -227,8 +251,9 @@ def unregister():
     if _handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, 'WINDOW')
         _handle = None
-    if _on_load in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.remove(_on_load)
+    for kind, handler in HANDLERS:
+        if handler in getattr(bpy.app.handlers, kind):
+            getattr(bpy.app.handlers, kind).remove(handler)
     if bpy.app.timers.is_registered(apply_fallback):
         bpy.app.timers.unregister(apply_fallback)
     STATE.__init__()                    # drops the renderer: its GPU objects are freed with it

@@ -20,14 +20,21 @@ def registered(clean_scene):
     hair_lookdev.unregister()
 
 
+def handler_counts():
+    return {k: len(v) for k in dir(bpy.app.handlers) if isinstance(v := getattr(bpy.app.handlers, k), list)}
+
+
 def test_register_unregister_reregister_leaves_nothing_behind(clean_scene):
+    before = handler_counts()
     for _ in range(2):
         hair_lookdev.register()
         assert hasattr(bpy.types.Object, "hair_look")
         assert getattr(bpy.types, "HAIRLOOK_PT_panel", None) is not None
+        assert handler_counts() != before                 # load, depsgraph, frame and undo handlers
         hair_lookdev.unregister()
         assert not hasattr(bpy.types.Object, "hair_look")
         assert getattr(bpy.types, "HAIRLOOK_PT_panel", None) is None
+        assert handler_counts() == before
 
 
 def test_register_touches_no_blend_data():

@@ -185,6 +185,29 @@ def test_painting_a_mapped_attribute_re_extracts_only_that_groom(lookdev_scene):
     assert viewport.STATE.renderer.counters.batch_builds == builds + 1
 
 
+def test_a_redraw_reads_strands_only_after_blender_updated_the_object(lookdev_scene, monkeypatch):
+    """A camera move or a plain redraw takes no fingerprint (no strand read); moving the object, a
+    frame change and an undo step each make the next draw check it again."""
+    scene, hair = lookdev_scene
+    hair.hair_look.enabled = True
+    draw(scene, True)
+    taken = []
+    real = viewport._fingerprint
+    monkeypatch.setattr(viewport, "_fingerprint", lambda *args: taken.append(1) or real(*args))
+    draw(scene, True)
+    assert taken == []
+    builds = viewport.STATE.renderer.counters.batch_builds
+    hair.location.x += 0.01
+    draw(scene, True)
+    assert len(taken) == 1 and viewport.STATE.renderer.counters.batch_builds == builds + 1
+    scene.frame_set(scene.frame_current + 1)
+    draw(scene, True)
+    assert len(taken) == 2 and viewport.STATE.renderer.counters.batch_builds == builds + 1   # same groom
+    viewport._on_frame_or_undo()                       # what Blender's undo_post handler calls
+    draw(scene, True)
+    assert len(taken) == 3
+
+
 def test_the_panel_says_when_an_objects_multiple_scattering_is_skipped(lookdev_scene):
     from test_addon import draw_panel
     scene, hair = lookdev_scene
