@@ -28,6 +28,7 @@ STRAND_MODIFIERS = (('SHIFT', "shift_scale", 1.0), ('WIDTH', "width_scale", 1.0)
                     ('CAUSTIC_WIDTH', "caustic_width_scale", 1.0), ('DENSITY_FRONT', "density_front_scale", 1.0),
                     ('DENSITY_BACK', "density_back_scale", 1.0))
 MODIFIER_INDEX = {t: i for i, (t, _, _) in enumerate(STRAND_MODIFIERS)}
+NEUTRAL = {t: d for t, _, d in STRAND_MODIFIERS}
 OVERRIDE_LIMITS = {'IOR': (1.01, 3.0), 'ECCENTRICITY': (0.5, 1.0)}
 
 
@@ -157,9 +158,11 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, modi
     rad = (np.full(len(positions), DEFAULT_RADIUS, np.float32) if radius is None
            else np.asarray(radius, np.float32).reshape(-1))[point_keep]
     sig = np.zeros((len(pos), 4), np.float32)
-    if sigma is not None:
-        sig[:, :3] = np.asarray(sigma, np.float32).reshape(-1, 3)[point_keep]
-        sig[:, 3] = 1.0
+    if sigma is not None:                       # a non-finite override keeps the look's absorption (weight 0)
+        given = np.asarray(sigma, np.float32).reshape(-1, 3)[point_keep]
+        finite = np.all(np.isfinite(given), axis=1)
+        sig[:, :3] = np.where(finite[:, None], given, 0.0)
+        sig[:, 3] = finite
     n_mod = len(STRAND_MODIFIERS)
     mods = (np.broadcast_to(np.array([d for _, _, d in STRAND_MODIFIERS], np.float32), (len(pos), n_mod))
             if modifiers is None else np.asarray(modifiers, np.float32).reshape(-1, n_mod)[point_keep])
@@ -230,6 +233,11 @@ def strand_parameters(curves, counts, mappings, redness):
         if values is None:
             continue
         values = map_range(values, m.source, m.target_range)
+        bad = ~np.all(np.isfinite(values), axis=1)
+        if bad.any():
+            warnings.warn(f"attribute {m.attribute!r} has {int(bad.sum())} of {len(bad)} point values that are NaN "
+                          "or infinite: those points keep the look's value (fix the attribute or the node "
+                          "that makes it)", ExtractionWarning, stacklevel=2)
         if m.target == 'MELANIN':
             mt = -np.log(np.maximum(1.0 - np.clip(values, 0.0, 1.0), 1e-4))
             sigma = (mt * ((1.0 - redness) * np.asarray(principled.EUMELANIN)
@@ -242,11 +250,11 @@ def strand_parameters(curves, counts, mappings, redness):
                 v = np.where(v > 0.0, np.clip(v, *OVERRIDE_LIMITS[m.target]), 0.0)
             elif not m.target.startswith('SHIFT'):            # scales of non-negative parameters
                 v = np.maximum(v, 0.0)
-            modifiers[m.target] = v
+            modifiers[m.target] = np.where(bad, NEUTRAL[m.target], v).astype(np.float32)
     if not modifiers:
         return sigma, None
     n = int(counts.sum())
-    return sigma, np.stack([modifiers.get(t, np.full(n, d, np.float32)) for t, _, d in STRAND_MODIFIERS], -1)
+    return sigma, np.stack([modifiers.get(t, np.full(n, d, np.float32)) for t, d in NEUTRAL.items()], -1)
 
 
 def _per_point(curves, name, counts, width, user=False):

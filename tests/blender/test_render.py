@@ -100,6 +100,26 @@ def test_a_groom_without_strand_parameters_uploads_geometry_only(clean_scene, re
         np.testing.assert_allclose(compact[t], full[t], rtol=1e-6, atol=1e-9, err_msg=t)
 
 
+def test_non_finite_attribute_values_keep_the_looks_value(clean_scene, renderer):
+    """NaN or infinite values in a width-scale or absorption attribute (a broken node, a script): a warning
+    names the attribute, those points keep the look's value, and the frame stays finite."""
+    pos, offsets, radius = vertical_strands([-0.2, 0.0, 0.2, 0.4], 0.03)
+    sigma = np.array([[0.5, 1.0, 2.0], [np.nan, 1.0, 1.0], [0.2, 0.2, 0.2], [1.0, np.inf, 1.0]], np.float32)
+    obj = groom.make_curves_object("Broken", pos, offsets, radius, attributes={
+        "width_scale": ('CURVE', np.array([2.0, np.nan, np.inf, -np.inf], np.float32)), "sigma_a": ('CURVE', sigma)})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom, images = render_object(renderer, obj, HairParams())
+    said = [str(w.message) for w in caught if issubclass(w.category, ExtractionWarning)]
+    assert any("'width_scale'" in m and "24 of 32" in m for m in said), said
+    assert any("'sigma_a'" in m and "16 of 32" in m for m in said), said
+    first = offsets[:-1]
+    np.testing.assert_array_equal(geom.width[first, 0], (2.0, 1.0, 1.0, 1.0))   # NaN, +-inf: the scale 1
+    np.testing.assert_array_equal(geom.sigma[first, 3], (1.0, 0.0, 1.0, 0.0))   # the look's absorption
+    for t, image in images.items():
+        assert np.all(np.isfinite(image)), t
+
+
 def test_geometry_nodes_hair_is_read_from_the_evaluated_object(clean_scene):
     pos, offsets, radius = vertical_strands([0.0, 0.1], 0.01)
     obj = groom.make_curves_object("GN", pos, offsets, radius)
