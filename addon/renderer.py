@@ -26,7 +26,7 @@ from .paths import user_cache
 
 MAX_LIGHTS = 128
 # The ribbon vertex (float32 components): the strand geometry, then the per-strand parameters, uploaded
-# only for a groom that has any (HairGeometry.strand_parameters); the others draw from the first 11 floats
+# only for a groom that has any (HairGeometry.strand_parameters); the others upload the 11 geometry floats
 VERTEX_CORE = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1))
 VERTEX_STRANDS = (("a_sigma", 4), ("a_shift", 3), ("a_width", 3), ("a_optics", 2), ("a_scatter", 4))
 VERTEX_FLOATS = sum(n for _, n in VERTEX_CORE + VERTEX_STRANDS)        # the budget assumes the full format
