@@ -254,21 +254,31 @@ def shade_lobe_directional(lobe, prm, tables, theta_o, phi_o, theta_j, phi_j, si
     return (m * np.maximum(np.cos(theta_j), 0.0) / (cd * cd))[..., None] * inner   # float32 cos(pi/2) < 0
 
 
+def lit_lights(lights, u, v, wo):
+    """(index j, theta_j, phi_j, lam_j, amp_j) of each light with c_j > 0 (§5.5: the others add nothing),
+    its axis in the hair frame of every shading point, in the points' dtype."""
+    dtype = np.result_type(u, v, wo)
+    for j, (axis, lam, amp) in enumerate(zip(np.asarray(lights.axes, dtype), np.asarray(lights.lam, dtype),
+                                             np.asarray(lights.amp, dtype))):
+        if np.any(amp > 0.0):
+            yield (j, *hair_frame(np.broadcast_to(axis, wo.shape), u, v), lam, amp)
+
+
+def node_absorption(prm, dtype):
+    """sigma_a as the quadrature nodes take it: (3,), or per shading point (..., 1, 3)."""
+    sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
+    return sigma_a[..., None, :] if sigma_a.ndim > 1 else sigma_a
+
+
 def shade(prm, tables, lights, u, v, wo, lobes=LOBES, cap=MAX_SEGMENTS):
     """§5.1: L_ss per lobe, {lobe: (..., 3)}, summed over the SRBF lights (axes, lam, amp) with V_j = 1 and
     at most ``cap`` quadrature segments; a light with lam = 0 is directional and amp its power
     (precompute/directional.py)."""
     dtype = np.result_type(u, v, wo)
     theta_o, phi_o = hair_frame(wo, u, v)
-    sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
-    if sigma_a.ndim > 1:
-        sigma_a = sigma_a[..., None, :]                     # per shading point: (..., 1, 3) over the nodes
+    sigma_a = node_absorption(prm, dtype)
     out = {t: np.zeros(theta_o.shape + (3,), dtype) for t in lobes}
-    for axis, lam, amp in zip(np.asarray(lights.axes, dtype), np.asarray(lights.lam, dtype),
-                              np.asarray(lights.amp, dtype)):
-        if not np.any(amp > 0.0):
-            continue                                        # §5.5: c_j = 0
-        theta_j, phi_j = hair_frame(np.broadcast_to(axis, wo.shape), u, v)
+    for _, theta_j, phi_j, lam, amp in lit_lights(lights, u, v, wo):
         for t in lobes:
             out[t] += amp * (shade_lobe_directional(t, prm, tables, theta_o, phi_o, theta_j, phi_j, sigma_a)
                              if lam == 0.0 else

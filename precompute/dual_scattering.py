@@ -241,15 +241,11 @@ def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multipl
     dtype = np.result_type(u, v, wo)
     theta_o, phi_o = cf.hair_frame(wo, u, v)
     sigma_a = np.asarray(prm.sigma_a, dtype=dtype)
-    sigma_nodes = sigma_a[..., None, :] if sigma_a.ndim > 1 else sigma_a
+    sigma_nodes = cf.node_absorption(prm, dtype)
     visibility = np.asarray(visibility, dtype)
     count = np.asarray(count, dtype)
     out = {t: np.zeros(theta_o.shape + (3,), dtype) for t in tuple(lobes) + ("MS",)}
-    for j, (axis, lam, amp) in enumerate(zip(np.asarray(lights.axes, dtype), np.asarray(lights.lam, dtype),
-                                             np.asarray(lights.amp, dtype))):
-        if not np.any(amp > 0.0):
-            continue                                        # §5.5: c_j = 0
-        theta_j, phi_j = cf.hair_frame(np.broadcast_to(axis, wo.shape), u, v)
+    for j, theta_j, phi_j, lam, amp in cf.lit_lights(lights, u, v, wo):
         vis = visibility[..., j]
         direct = vis if shadows else np.ones_like(vis)
         lit = np.where(direct >= V_SKIP, direct, 0.0)[..., None]
