@@ -164,7 +164,7 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, modi
         sig[:, :3] = np.where(finite[:, None], given, 0.0)
         sig[:, 3] = finite
     n_mod = len(STRAND_MODIFIERS)
-    mods = (np.broadcast_to(np.array([d for _, _, d in STRAND_MODIFIERS], np.float32), (len(pos), n_mod))
+    mods = (np.broadcast_to(np.array(list(NEUTRAL.values()), np.float32), (len(pos), n_mod))
             if modifiers is None else np.asarray(modifiers, np.float32).reshape(-1, n_mod)[point_keep])
     if matrix is not None:
         m = np.asarray(matrix, np.float64)

@@ -220,10 +220,10 @@ def _on_load(*_args):
 
 @bpy.app.handlers.persistent
 def _on_depsgraph_update(_scene, depsgraph):
-    """Objects whose evaluation Blender redid (geometry, transform, a look setting, a node group they
+    """Hair objects whose evaluation Blender redid (geometry, transform, a look setting, a node group they
     use) get their fingerprint taken again at the next draw."""
     for update in depsgraph.updates:
-        if isinstance(update.id, bpy.types.Object):
+        if isinstance(update.id, bpy.types.Object) and update.id.type == 'CURVES':
             STATE.stale.add(update.id.original.name)
 
 

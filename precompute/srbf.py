@@ -126,8 +126,8 @@ class SRBFLights:
         ``closeness`` x the smaller bandwidth and whose bandwidth is within a factor 1 + closeness (for
         directional lights, lam = 0: the same direction).  The merged light keeps the pair's power, with the
         power-weighted axis and bandwidth.  Returns (lights, how many were merged away)."""
-        weight = self.light_power() @ np.asarray(REC709_LUMA, dtype=self.amp.dtype)
-        power, axes, lam = self.light_power().copy(), self.axes.copy(), self.lam.copy()
+        power, axes, lam = self.light_power().copy(), self.axes.copy(), self.lam.copy()   # (directional: amp)
+        weight = power @ np.asarray(REC709_LUMA, dtype=self.amp.dtype)
         alive = np.ones(len(self), bool)
         for i in np.argsort(-weight, kind="stable"):
             if not alive[i]:
