@@ -47,21 +47,26 @@ def export_material(obj, look):
     return mat
 
 
-def render_reference(scene, path, samples=128, bounces=64):
+def render_reference(scene, path, samples=128, bounces=64, seed=0, shape='THICK', box_filter=False):
     """Render ``scene`` with Cycles as a reference (VALIDATION.md §4.3: CPU, no adaptive sampling, no
-    denoising or clamping, thick curves, transparent film), ``bounces`` 0 for direct light only; writes a
-    32-bit EXR at ``path`` and returns it as (H, W, 4) premultiplied linear RGBA, rows top-down."""
+    denoising or clamping, thick curves, transparent film), ``bounces`` 0 for direct light only; ``shape``
+    'THICK_LINEAR' draws the control polylines as our renderer does, ``box_filter`` a 1 px box pixel filter
+    (Cycles' default Blackman-Harris blurs strands across pixels).  Writes a 32-bit EXR at ``path`` and
+    returns it as (H, W, 4) premultiplied linear RGBA, rows top-down."""
     scene.render.engine = 'CYCLES'
     cy = scene.cycles
     cy.device = 'CPU'
     cy.samples = samples
+    cy.seed = seed
+    if box_filter:
+        cy.pixel_filter_type, cy.filter_width = 'BOX', 1.0
     cy.use_adaptive_sampling = False
     cy.use_denoising = False
     cy.sample_clamp_direct = cy.sample_clamp_indirect = 0.0
     cy.blur_glossy = 0.0
     cy.max_bounces = cy.glossy_bounces = cy.transmission_bounces = cy.diffuse_bounces = bounces
     cy.transparent_max_bounces = max(bounces, 64)
-    scene.cycles_curves.shape = 'THICK'
+    scene.cycles_curves.shape = shape
     scene.render.film_transparent = True
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = 'OPEN_EXR'
@@ -69,6 +74,57 @@ def render_reference(scene, path, samples=128, bounces=64):
     scene.render.filepath = path
     with bpy.context.temp_override(scene=scene):
         bpy.ops.render.render(write_still=True, scene=scene.name)
+    return read_render(path)
+
+
+STAGES = ("unshadowed", "shadowed", "full")       # the decomposed parity stages (docs/validation.md)
+
+
+def render_stage(scene, path, stage, samples, seed=0):
+    """Cycles' image of one parity stage: 'unshadowed' (every object visible to camera rays only, direct
+    light: the BSDF and coverage; hiding objects from shadow rays alone is not enough, as the BSDF-sampled
+    half of Cycles' multiple importance sampling still meets them), 'shadowed' (direct light with hair and
+    mesh shadows) or 'full' (64 bounces).  THICK_LINEAR curves and a 1 px box filter, as we draw."""
+    if stage not in STAGES:
+        raise ValueError(f"unknown parity stage {stage!r}: one of {', '.join(STAGES)}")
+    for obj in scene.objects:
+        if obj.type in {'CURVES', 'MESH'}:
+            for ray in ("shadow", "diffuse", "glossy", "transmission", "volume_scatter"):
+                setattr(obj, "visible_" + ray, stage != "unshadowed")
+    return render_reference(scene, path, samples, 64 if stage == "full" else 0, seed=seed,
+                            shape='THICK_LINEAR', box_filter=True)
+
+
+def our_stages(hair, camera, occluders, prm, lights, size, tabs=None):
+    """Our images of the parity stages ({stage: (H, W, 4)}: single scattering without, then with shadows,
+    then everything) of the hair object under ``lights`` seen by ``camera`` at size x size, and the mask
+    of the pixels whose nearest strand covers at least half the pixel (where the stages are compared)."""
+    from . import extract
+    from .renderer import HairRenderer, beauty
+    r = HairRenderer(tabs)
+    r.set_geometry(extract.hair_from_object(hair, bpy.context.evaluated_depsgraph_get()))
+    r.set_occluders(occluders)
+    view = extract.camera_view(camera, size, size)
+    out = {}
+    for stage, multiple, shadows in zip(STAGES, (False, False, True), (False, True, True)):
+        r.set_lighting(prm, lights, multiple=multiple, shadows=shadows)
+        out[stage] = beauty(r.render(view[0], view[1], size, size, view[2]))
+    gb = r.read_gbuffer(size, size)
+    return out, (gb["tangent"][..., 3] > 0) & (gb["coverage"][..., 0] > math.log(2.0))
+
+
+def black_material(name="Black"):
+    """A material that reflects nothing (a head that only occludes, in reference scenes)."""
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    bsdf = mat.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    return mat
+
+
+def read_render(path):
+    """A rendered EXR through Blender's image loader as (H, W, 4) linear RGBA, rows top-down."""
     img = bpy.data.images.load(path, check_existing=False)
     try:
         w, h = img.size

@@ -53,8 +53,27 @@ def camera_view(size, distance=1.0):
                                       extract.perspective(fov, 1.0, 0.05, 20.0), size)
 
 
-def build_scene(hdri_path, n_strands):
-    """The default scene in the current Blender file: head, groom, world, camera."""
+def environment_world(hdri_path, rotation_z_deg=0.0, strength=1.0, name="World"):
+    """A world lit by an HDRI through an Environment Texture, turned about z by a Mapping node."""
+    import bpy
+    world = bpy.data.worlds.new(name)
+    world.use_nodes = True
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    env = nodes.new('ShaderNodeTexEnvironment')
+    env.image = bpy.data.images.load(hdri_path, check_existing=True)
+    links.new(env.outputs["Color"], nodes["Background"].inputs["Color"])
+    nodes["Background"].inputs["Strength"].default_value = strength
+    if rotation_z_deg:
+        coords, mapping = nodes.new('ShaderNodeTexCoord'), nodes.new('ShaderNodeMapping')
+        mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(rotation_z_deg))
+        links.new(coords.outputs["Generated"], mapping.inputs["Vector"])
+        links.new(mapping.outputs["Vector"], env.inputs["Vector"])
+    return world
+
+
+def build_scene(hdri_path, n_strands, rotation_z_deg=0.0, strength=1.0, **groom_args):
+    """The default scene in the current Blender file: head, groom (groom.head_groom with ``groom_args``),
+    world (the HDRI turned by rotation_z_deg, at a strength), camera."""
     import bpy
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -63,15 +82,9 @@ def build_scene(hdri_path, n_strands):
     mesh = bpy.data.meshes.new("Head")
     mesh.from_pydata(tris.reshape(-1, 3).tolist(), [], np.arange(len(tris) * 3).reshape(-1, 3).tolist())
     scene.collection.objects.link(bpy.data.objects.new("Head", mesh))
-    pos, offsets, radius = groom.head_groom(n_strands)
+    pos, offsets, radius = groom.head_groom(n_strands, **groom_args)
     hair = groom.make_curves_object("Groom", pos, offsets, radius, scene.collection)
-    world = bpy.data.worlds.new("Forest")
-    world.use_nodes = True
-    nodes = world.node_tree.nodes
-    env = nodes.new('ShaderNodeTexEnvironment')
-    env.image = bpy.data.images.load(hdri_path, check_existing=True)
-    world.node_tree.links.new(env.outputs["Color"], nodes["Background"].inputs["Color"])
-    scene.world = world
+    scene.world = environment_world(hdri_path, rotation_z_deg, strength)
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     scene.collection.objects.link(cam)
     from mathutils import Matrix             # (RNA matrix arrays are column-major: go through Matrix)

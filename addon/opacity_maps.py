@@ -1,11 +1,12 @@
-"""Per-light deep opacity maps on the GPU (ALGORITHM.md §6; geometry and lookup in precompute/opacity.py).
+"""Per-light deep opacity maps on the GPU (docs/shadows.md; geometry and lookup in precompute/opacity.py).
 
 All lights share one atlas of square tiles.  Per light: (1) the depth z0 of the first strand per texel
-(depth-tested ribbons facing the light, orthographic along -xi_j); (2) an additive pass that accumulates
-each fragment's optical depth and coverage into the cumulative values of the four layers behind z0;
-(3) a separable Gaussian blur of both, per layer end with std. dev. D_k tan(lam_j / sqrt 2).  The maps
-depend on the geometry and on the lights' axes and bandwidths only: a parameter edit, an exposure or
-strength change or a camera move never rebuilds them.
+(depth-tested ribbons facing the light, orthographic along -xi_j); (2) the coverage and depth of the
+nearest occluding mesh per texel; (3) an additive pass that accumulates each fragment's optical depth
+and coverage into the cumulative values of the four layers behind z0, leaving out fragments behind the
+mesh; (4) a separable Gaussian blur of the layers, per layer end with std. dev. D_k tan(lam_j / sqrt 2),
+and of the mesh layer.  The maps depend on the geometry, the occluders and on the lights' axes and
+bandwidths only: a parameter edit, an exposure or strength change or a camera move never rebuilds them.
 """
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ import numpy as np
 
 from ..precompute import opacity
 
+OPACITY_TEXTURES = ("depth", "tau", "count", "mesh")    # the atlases, sampled as om_<name>
+BLURRED = ("tau", "count", "mesh")                      # the atlases the blur filters
 BLUR_TAPS = 12                  # taps per side of the blur; wider kernels space their taps out
 SHADOW_STRUCT_TEMPLATE = """
 struct ShadowUBO {{
@@ -91,7 +94,7 @@ def pack_shadow_uniforms(bounds, lights, settings, max_lights):
         block[:n, :3] = vectors
     frame = dict(centre=np.asarray(bounds.centre), radius=bounds.radius, e1=e1, e2=e2, xi=np.asarray(lights.axes),
                  ends=ends, size=size, columns=tile_grid(n)[0], bias=bias, texel=texel)
-    return u, opacity.blur_sigma_texels(lights.lam, ends, texel), frame
+    return u, opacity.blur_sigma_texels(lights.lam, opacity.blur_depths(first), texel), frame
 
 
 class OpacityPasses:
@@ -105,7 +108,8 @@ class OpacityPasses:
         self.depth = self._compile_pass(compile_fn, "opacity depth", "opacity_depth_frag.glsl",
                                         (("FLOAT", "o_depth"),), ())
         self.layers = self._compile_pass(compile_fn, "opacity layers", "opacity_layers_frag.glsl",
-                                         (("VEC4", "o_tau"), ("VEC4", "o_count")), ("om_depth",))
+                                         (("VEC4", "o_tau"), ("VEC4", "o_count")), ("om_depth", "om_mesh"))
+        self.mesh = self._compile_mesh(compile_fn)
         self.blur = self._compile_blur(compile_fn)
 
     def _ribbon_info(self, samplers):
@@ -128,15 +132,28 @@ class OpacityPasses:
     def _compile_pass(self, compile_fn, name, fragment, outputs, samplers):
         return compile_fn(name, self._ribbon_info(samplers), outputs, "opacity_vert.glsl", (fragment,))
 
+    def _compile_mesh(self, compile_fn):
+        gpu = self._gpu
+        info = gpu.types.GPUShaderCreateInfo()
+        info.typedef_source(self.struct)
+        info.uniform_buf(0, "ShadowUBO", "shadow")
+        info.push_constant('INT', "u_light")
+        info.vertex_in(0, 'VEC3', "a_pos")
+        io = gpu.types.GPUStageInterfaceInfo("hair_opacity_mesh_io")
+        io.smooth('FLOAT', "v_depth")
+        info.vertex_out(io)
+        return compile_fn("opacity mesh", info, (("VEC4", "o_mesh"),), "opacity_mesh_vert.glsl",
+                          ("opacity_mesh_frag.glsl",))
+
     def _compile_blur(self, compile_fn):
         info = self._gpu.types.GPUShaderCreateInfo()
-        for slot, name in enumerate(("u_tau", "u_count")):
-            info.sampler(slot, 'FLOAT_2D', name)
-        for name in ("u_src", "u_dst", "u_dir", "u_sigma"):
+        for slot, name in enumerate(BLURRED):
+            info.sampler(slot, 'FLOAT_2D', "u_" + name)
+        for name in ("u_src", "u_dst", "u_dir", "u_sigma", "u_mesh_sigma"):
             info.push_constant('VEC4', name)
         info.vertex_in(0, 'VEC2', "a_corner")
-        return compile_fn("opacity blur", info, (("VEC4", "o_tau"), ("VEC4", "o_count")), "fullscreen_vert.glsl",
-                          ("opacity_blur_frag.glsl",))
+        return compile_fn("opacity blur", info, tuple(("VEC4", "o_" + name) for name in BLURRED),
+                          "fullscreen_vert.glsl", ("opacity_blur_frag.glsl",))
 
 
 
@@ -158,19 +175,22 @@ class OpacityMaps:
         if self._atlas is not None and self._atlas["shape"] == (width, height, size):
             return self._atlas
         tex = {name: gpu.types.GPUTexture((width, height), format=fmt)
-               for name, fmt in (("depth", 'R32F'), ("tau", 'RGBA32F'), ("count", 'RGBA32F'),
+               for name, fmt in (("depth", 'R32F'), ("tau", 'RGBA32F'), ("count", 'RGBA32F'), ("mesh", 'RGBA32F'),
                                  ("zbuffer", 'DEPTH_COMPONENT32F'))}
-        tmp = [gpu.types.GPUTexture((size, size), format='RGBA32F') for _ in range(2)]
+        tmp = [gpu.types.GPUTexture((size, size), format='RGBA32F') for _ in BLURRED]
         self._atlas = dict(
             shape=(width, height, size), tex=tex,
             depth_fb=gpu.types.GPUFrameBuffer(depth_slot=tex["zbuffer"], color_slots=(tex["depth"],)),
+            mesh_fb=gpu.types.GPUFrameBuffer(depth_slot=tex["zbuffer"], color_slots=(tex["mesh"],)),
             layers_fb=gpu.types.GPUFrameBuffer(color_slots=(tex["tau"], tex["count"])),
+            blur_fb=gpu.types.GPUFrameBuffer(color_slots=tuple(tex[name] for name in BLURRED)),
             tmp=tmp, tmp_fb=gpu.types.GPUFrameBuffer(color_slots=tuple(tmp)))
-        self.memory_bytes = width * height * (4 + 16 + 16 + 4) + 2 * size * size * 16
+        self.memory_bytes = width * height * (4 + 16 + 16 + 16 + 4) + len(BLURRED) * size * size * 16
         return self._atlas
 
-    def build(self, batch, bounds, lights, settings, fullscreen):
-        """Rasterise the maps of ``batch`` (the groom's ribbon batch) for every light."""
+    def build(self, batch, bounds, lights, settings, fullscreen, occluders=None):
+        """Rasterise the maps of ``batch`` (the groom's ribbon batch) and of the ``occluders`` batch (the
+        meshes' triangles, or None) for every light."""
         gpu = self._gpu
         settings = settings.validated()
         data, sigma, self.frame = pack_shadow_uniforms(bounds, lights, settings, self._passes.max_lights)
@@ -189,6 +209,11 @@ class OpacityMaps:
             gpu.state.depth_mask_set(True)
             gpu.state.blend_set('NONE')
             self._draw_tiles(self._passes.depth, batch, n, size, cols)
+        with atlas["mesh_fb"].bind():       # mesh coverage and depth of the nearest occluder
+            gpu.state.viewport_set(0, 0, width, height)
+            atlas["mesh_fb"].clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            if occluders is not None:
+                self._draw_tiles(self._passes.mesh, occluders, n, size, cols)
         with atlas["layers_fb"].bind():
             gpu.state.viewport_set(0, 0, width, height)
             atlas["layers_fb"].clear(color=(0.0, 0.0, 0.0, 0.0))
@@ -197,6 +222,7 @@ class OpacityMaps:
             gpu.state.blend_set('ADDITIVE_PREMULT')
             self._passes.layers.bind()
             self._passes.layers.uniform_sampler("om_depth", atlas["tex"]["depth"])
+            self._passes.layers.uniform_sampler("om_mesh", atlas["tex"]["mesh"])
             self._draw_tiles(self._passes.layers, batch, n, size, cols)
         gpu.state.blend_set('NONE')
         for j in range(n):
@@ -220,41 +246,53 @@ class OpacityMaps:
         step = max(1, math.ceil(3.0 * float(np.max(sigma)) / BLUR_TAPS))
         taps = min(BLUR_TAPS, math.ceil(3.0 * float(np.max(sigma)) / step))
         shader = self._passes.blur
-        passes = ((atlas["tmp_fb"], (atlas["tex"]["tau"], atlas["tex"]["count"]), origin, (0, 0), (1, 0)),
-                  (atlas["layers_fb"], tuple(atlas["tmp"]), (0, 0), origin, (0, 1)))
-        for fb, (tau, count), src, dst, direction in passes:
+        passes = ((atlas["tmp_fb"], tuple(atlas["tex"][name] for name in BLURRED), origin, (0, 0), (1, 0)),
+                  (atlas["blur_fb"], tuple(atlas["tmp"]), (0, 0), origin, (0, 1)))
+        for fb, sources, src, dst, direction in passes:
             with fb.bind():
                 gpu.state.viewport_set(dst[0], dst[1], size, size)
                 shader.bind()
-                shader.uniform_sampler("u_tau", tau)
-                shader.uniform_sampler("u_count", count)
+                for name, tex in zip(BLURRED, sources):
+                    shader.uniform_sampler("u_" + name, tex)
                 shader.uniform_float("u_src", [float(src[0]), float(src[1]), 0.0, 0.0])
                 shader.uniform_float("u_dst", [float(dst[0]), float(dst[1]), float(size), 0.0])
                 shader.uniform_float("u_dir", [float(direction[0]), float(direction[1]), float(taps), float(step)])
-                shader.uniform_float("u_sigma", [float(s) for s in sigma])
+                shader.uniform_float("u_sigma", [float(s) for s in sigma[:4]])
+                shader.uniform_float("u_mesh_sigma", [float(sigma[4]), 0.0, 0.0, 0.0])
                 fullscreen.draw(shader)
 
     # ---------------------------------------------------------------- use
 
     def bind(self, shader):
-        """Attach the shadow uniform buffer and the three atlases to a shading shader."""
+        """Attach the shadow uniform buffer and the four atlases to a shading shader."""
         shader.uniform_block("shadow", self._ubo)
-        for name in ("depth", "tau", "count"):
+        for name in OPACITY_TEXTURES:
             shader.uniform_sampler("om_" + name, self._atlas["tex"][name])
 
     def lookup(self, j, points, maps=None):
-        """(tau_j, n_j) at world points (..., 3) by the numpy twin of the shader's lookup (tests)."""
+        """(tau_j, n_j, mesh visibility, depth behind the first strands) at world points (..., 3) by the numpy
+        twin of the shader's lookup (tests)."""
         maps = self.read() if maps is None else maps
         f = self.frame
         x, y, z = opacity.light_space(points, f["centre"], f["radius"], f["e1"][j], f["e2"][j], f["xi"][j])
         origin = ((j % f["columns"]) * f["size"], (j // f["columns"]) * f["size"])
-        return opacity.lookup(maps["depth"], maps["tau"], maps["count"], origin, f["size"], x, y, z - f["bias"],
-                              f["ends"])
+        return opacity.lookup(maps, origin, f["size"], x, y, z - f["bias"], f["ends"], f["texel"])
+
+    def pixel_lookup(self, j, points, into, depths, maps=None):
+        """(V_j of hair and meshes, n_j, V_j of the hair, V_j of the meshes) averaged over a pixel's visible
+        strands, at ``depths`` (..., 3) behind ``points`` along the unit view rays ``into`` (numpy twin of
+        pixel_visibility in shaders/opacity.glsl)."""
+        maps = self.read() if maps is None else maps
+        pts = np.asarray(points, np.float64)[..., None, :] + np.asarray(into, np.float64)[..., None, :] * \
+            np.asarray(depths, np.float64)[..., None]
+        tau, n, mesh, _ = self.lookup(j, pts, maps)
+        hair = np.exp(-tau)
+        return (hair * mesh).mean(axis=-1), n.mean(axis=-1), hair.mean(axis=-1), mesh.mean(axis=-1)
 
     def read(self):
-        """{'depth' (H, W), 'tau', 'count' (H, W, 4)} float32, rows bottom-up (texel rows), for tests."""
+        """{'depth' (H, W), 'tau', 'count', 'mesh' (H, W, 4)} float32, rows bottom-up (texel rows), for tests."""
         out = {}
-        for name in ("depth", "tau", "count"):
+        for name in OPACITY_TEXTURES:
             buf = self._atlas["tex"][name].read()
             w, h, _ = self._atlas["shape"]
             channels = 1 if name == "depth" else 4

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import hashlib
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from ..precompute import dual_scattering, tables as tables_mod
 from ..precompute.params import LOBES
 from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
-from .opacity_maps import Bounds, OpacityMaps, OpacityPasses, ShadowSettings
+from .opacity_maps import OPACITY_TEXTURES, Bounds, OpacityMaps, OpacityPasses, ShadowSettings
 from .paths import user_cache
 
 MAX_LIGHTS = 128
@@ -53,7 +54,7 @@ OUTPUTS = LOBES + ("MS",)
 # position (w: d_f scale).  The direction to the viewer is not stored: the shading passes take it from
 # the position and u_eye, as the G-buffer pass does.
 GBUFFER = ("gb_tangent", "gb_normal", "gb_shift", "gb_sigma", "gb_width", "gb_position", "gb_coverage")
-OPACITY = ("om_depth", "om_tau", "om_count")
+OPACITY = tuple("om_" + name for name in OPACITY_TEXTURES)
 OPAQUE_TAU = 80.0                   # optical depth of a fully covered pixel: 1 - exp(-80) = 1 in float32
 UBO_STRUCT = f"""
 struct HairUBO {{
@@ -200,10 +201,11 @@ class HairRenderer:
         self.shadow_settings = shadow_settings.validated()
         self._tables = tabs if tabs is not None else tables_mod.load_or_bake(user_cache())[0]
         self._gbuffer_shaders = {strands: self._compile_ribbons(
-            "hair G-buffer" + (" with strand parameters" if strands else ""), "gbuffer_frag.glsl",
+            "hair G-buffer" + (" with strand parameters" if strands else ""), ("gbuffer_frag.glsl",),
             ("o_tangent", "o_normal", "o_shift", "o_sigma", "o_width", "o_position"), strands)
             for strands in (False, True)}
-        self._coverage_shader = self._compile_ribbons("hair coverage", "coverage_frag.glsl", ("o_tau",), False)
+        self._coverage_shader = self._compile_ribbons("hair coverage", ("view_depth.glsl", "coverage_frag.glsl"),
+                                                      ("o_tau",), False)
         self._occluder_shader = self._compile_occluder()
         self._depth_prime_shader = self._compile_fullscreen("depth prime", "depth_prime_frag.glsl",
                                                             ("u_scene_depth",), (), ("o_tau",), True)
@@ -211,6 +213,8 @@ class HairRenderer:
                                                           ("u_r", "u_tt", "u_trt", "u_ms"), ("u_lobes",),
                                                           ("o_color",))
         self._occluders = None
+        self._occluder_digest = None    # content of the occluder triangles, and a version the maps follow
+        self._occluder_version = 0
         self._resting_shader = gpu.shader.from_builtin('UNIFORM_COLOR')
         self._opacity_passes = OpacityPasses(self._compile, MAX_LIGHTS)
         self._variants = {}             # the default look's two passes, compiled now so GLSL errors show at once
@@ -250,7 +254,7 @@ class HairRenderer:
 
     # ---------------------------------------------------------------- shaders
 
-    def _compile_ribbons(self, name, fragment, outputs, strands):
+    def _compile_ribbons(self, name, fragments, outputs, strands):
         """A shader over the strand ribbons (shaders/gbuffer_vert.glsl) with the given fragment stage, over
         the full vertex (``strands``, with STRAND_PARAMETERS defined) or its geometry only."""
         import gpu
@@ -268,7 +272,7 @@ class HairRenderer:
         for kind, var in varyings:
             io.smooth(kind, var)
         info.vertex_out(io)
-        return self._compile(name, info, outputs, "gbuffer_vert.glsl", (fragment,),
+        return self._compile(name, info, outputs, "gbuffer_vert.glsl", fragments,
                              "#define STRAND_PARAMETERS\n" if strands else "")
 
     def _compile(self, name, info, outputs, vertex, fragments, prefix=""):
@@ -326,7 +330,8 @@ class HairRenderer:
         info.vertex_in(0, 'VEC2', "a_corner")
         return self._compile(name, info, outputs, "fullscreen_vert.glsl",
                              ("gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl",
-                              "opacity.glsl", "dual_scattering.glsl", "gbuffer_read.glsl", main),
+                              "opacity.glsl", "dual_scattering.glsl", "view_depth.glsl", "gbuffer_read.glsl",
+                              main),
                              table_axis_defines() + f"#define SHADE_FLAGS {int(flags)}\n"
                              f"#define SEGMENT_CAP {segment_cap(flags)}\n")
 
@@ -414,22 +419,28 @@ class HairRenderer:
             return None
         lights = self._lighting[1]
         state = (self._versions[key], np.asarray(lights.axes, np.float32).tobytes(),
-                 np.asarray(lights.lam, np.float32).tobytes(), self.shadow_settings)
+                 np.asarray(lights.lam, np.float32).tobytes(), self.shadow_settings, self._occluder_version)
         maps = self._maps.get(key)
         if maps is None:
             maps = self._maps[key] = OpacityMaps(self._opacity_passes)
         if maps.key != state:
             self._neutral_state()
-            maps.build(batch, self._bounds[key], lights, self.shadow_settings, self._fullscreen)
+            maps.build(batch, self._bounds[key], lights, self.shadow_settings, self._fullscreen, self._occluders)
             self._park()
             maps.key = state
             self.counters.shadow_builds += 1
         return maps
 
     def set_occluders(self, triangles) -> None:
-        """Opaque meshes that hide hair (world-space triangles (T, 3, 3)); they render as holdouts."""
+        """Opaque meshes that hide hair (world-space triangles (T, 3, 3)): they render as holdouts and
+        shadow the hair (the opacity maps are rebuilt when the triangles change)."""
         from gpu_extras.batch import batch_for_shader
         tri = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3)
+        digest = hashlib.sha1(tri.tobytes()).digest()
+        if digest == self._occluder_digest:
+            return
+        self._occluder_digest = digest
+        self._occluder_version += 1
         self._occluders = None if len(tri) == 0 else batch_for_shader(self._occluder_shader, 'TRIS',
                                                                      {"a_pos": tri})
 

@@ -31,6 +31,9 @@ WEIGHT_REL = 1e-3          # channels weighing less than this share of the large
 MS_SKIP = 1e-3             # local or forward-scattered terms weighing less than this are not evaluated (0)
 MS_OBJECT_SKIP = 0.003     # an object's MS pass is skipped below this ms_weight: half the largest weight whose
                            # MS stayed under 1 % of the single scattering (bench/results/ms_skip.md)
+TT_AZIMUTH_WIDTH = 0.4     # TT's azimuthal width about phi = pi (radians), for its share of the visibility
+TT_COS2_MIN = 1e-4
+V_FLOOR = 1e-30
 SHARED_WINDOW = 4.0        # channels share quadrature nodes while their union is at most this x the widest
 
 
@@ -231,11 +234,28 @@ def ms_weight(prm, tables, n_theta=33):
     return float(max(np.max(prm.d_f * avg.a_f), np.max(prm.d_b * avg.A_b)))
 
 
+def tt_visibility(prm, theta_j, lam_j, v_light, v_behind):
+    """TT's share of a light's visibility (docs/shadows.md): TT takes its light from behind the strand,
+    along -wo, where the hair behind the visible strands and the meshes behind the hair block it
+    (v_behind); the product of the light's and TT's Gaussians in (theta, phi) lies a fraction f of the
+    way from the light's axis (visibility v_light) to there, and the visibility is interpolated
+    geometrically."""
+    light_var = 0.5 * lam_j * lam_j
+    light_var_phi = light_var / np.maximum(np.square(np.cos(theta_j)), TT_COS2_MIN)
+    f = (light_var / (light_var + 4.0 * prm.beta_TT ** 2)
+         * light_var_phi / (light_var_phi + TT_AZIMUTH_WIDTH ** 2))
+    return np.maximum(v_light, V_FLOOR) ** (1.0 - f) * np.maximum(v_behind, V_FLOOR) ** f
+
+
 def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multiple=True, shadows=True,
-          cap=cf.MAX_SEGMENTS):
+          cap=cf.MAX_SEGMENTS, hair=None, mesh=None, behind=None):
     """§7.6: {lobe: V_j-shadowed single scattering, 'MS': multiple scattering} (..., 3) summed over the
-    lights; visibility and count (..., N) per point and light come from the opacity maps.  shadows=False
-    sets V_j = 1 in the direct terms (single scattering and B^d) only; a light with V_j < V_SKIP adds no
+    lights; visibility (of hair and meshes) and count (..., N) per point and light come from the opacity
+    maps, ``hair`` and ``mesh`` (default: visibility and 1) are the hair's and the meshes' visibilities:
+    the meshes' scales all the multiple scattering of the light (docs/shadows.md); ``behind`` (...) is
+    the view ray's transmittance behind the visible strands, which TT's share leans towards
+    (tt_visibility).  shadows=False sets
+    V_j = 1 in the direct terms (single scattering and B^d) only; a light with V_j < V_SKIP adds no
     single scattering (§5.5).  ``cap`` limits the single-scattering quadrature segments (the quality
     setting); multiple scattering keeps its full rule."""
     dtype = np.result_type(u, v, wo)
@@ -244,6 +264,8 @@ def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multipl
     sigma_nodes = cf.node_absorption(prm, dtype)
     visibility = np.asarray(visibility, dtype)
     count = np.asarray(count, dtype)
+    hair = visibility if hair is None else np.asarray(hair, dtype)
+    mesh = np.ones_like(visibility) if mesh is None else np.asarray(mesh, dtype)
     out = {t: np.zeros(theta_o.shape + (3,), dtype) for t in tuple(lobes) + ("MS",)}
     for j, theta_j, phi_j, lam, amp in cf.lit_lights(lights, u, v, wo):
         vis = visibility[..., j]
@@ -251,8 +273,13 @@ def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multipl
         lit = np.where(direct >= V_SKIP, direct, 0.0)[..., None]
         for t in lobes:
             s = cf.shade_lobe_srbf(t, prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_nodes, cap)
-            out[t] += amp * lit * s
+            share = lit
+            if t == "TT" and shadows and behind is not None:
+                share = np.where(lit > 0.0, tt_visibility(prm, theta_j, lam, direct, behind)[..., None], 0.0)
+            out[t] += amp * share * s
         if multiple:
-            out["MS"] += amp * dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam, sigma_a, vis,
-                                          count[..., j], direct)
+            m = mesh[..., j]
+            out["MS"] += amp * m[..., None] * dual_light(prm, tables, theta_o, phi_o, theta_j, phi_j, lam,
+                                                         sigma_a, hair[..., j], count[..., j],
+                                                         direct / np.maximum(m, 1e-30))
     return out

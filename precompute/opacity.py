@@ -18,8 +18,11 @@ import math
 
 import numpy as np
 
-LAYER_GROWTH = (1.0, 2.0, 4.0, 8.0)   # layer ends D_k = first layer depth x these (Yuksel & Keyser 2008)
+LAYER_GROWTH = (1.0, 2.0, 4.0, 8.0)  # layer ends D_k = first layer depth x these (docs/shadows.md)
 EMPTY_DEPTH = 1.0e30                  # z0 of a texel no strand covers
+MESH_PENUMBRA_DEPTH = 8.0             # mesh-to-hair distance of the mesh shadows' blur, in first layers
+MESH_STEP = 4.0                       # width of the mesh shadow's depth step, in texels
+MESH_COVERAGE_MIN = 1.0e-6
 
 
 def light_basis(axes):
@@ -36,10 +39,16 @@ def layer_ends(first_layer):
     return first_layer * np.asarray(LAYER_GROWTH)
 
 
-def blur_sigma_texels(lam, ends, texel):
-    """§6 step 2: blur std. dev. r(D_k) = D_k tan(lam / sqrt 2) per layer end, in texels (N, 4)."""
+def blur_depths(first_layer):
+    """The depths whose cone widths blur the maps: the four layer ends, then the typical distance from an
+    occluding mesh to the hair it shadows (MESH_PENUMBRA_DEPTH first layers; docs/shadows.md)."""
+    return np.append(layer_ends(first_layer), MESH_PENUMBRA_DEPTH * first_layer)
+
+
+def blur_sigma_texels(lam, depths, texel):
+    """§6 step 2: blur std. dev. r(D) = D tan(lam / sqrt 2) per depth D, in texels (N, len(depths))."""
     slope = np.tan(np.minimum(np.asarray(lam, dtype=np.float64) / math.sqrt(2.0), 1.4))
-    return slope[:, None] * np.asarray(ends)[None, :] / texel
+    return slope[:, None] * np.asarray(depths)[None, :] / texel
 
 
 def light_space(p, centre, radius, e1, e2, xi):
@@ -58,18 +67,91 @@ def layer_value(dz, cumulative, ends):
     return np.where(dz[..., 0] <= 0.0, 0.0, value)
 
 
-def lookup(depth, tau, count, origin, size, x, y, z, ends):
-    """(tau, n) at map coordinates (x, y, z) of one light whose tile starts at texel ``origin`` (ox, oy):
-    bilinear over the four nearest texels of the per-texel layer values (depth (H, W), tau/count (H, W, 4))."""
+def mesh_visibility(coverage_depth, z, texel):
+    """The meshes' visibility at depth z from the filtered mesh coverage c and coverage-weighted depth c z_m
+    (..., 2): the covered fraction shadows where z lies behind the mean mesh depth, with a soft step
+    MESH_STEP texels wide (docs/shadows.md: mesh shadows)."""
+    c, cz = coverage_depth[..., 0], coverage_depth[..., 1]
+    mean_depth = cz / np.maximum(c, MESH_COVERAGE_MIN)
+    behind = np.clip((np.asarray(z, np.float64) - mean_depth) / (MESH_STEP * texel) + 0.5, 0.0, 1.0)
+    return 1.0 - np.minimum(c, 1.0) * behind
+
+
+def lookup(maps, origin, size, x, y, z, ends, texel):
+    """(tau, n, mesh visibility, depth behind the texels' first strands) at map coordinates (x, y, z) of one
+    light whose tile starts at texel ``origin`` (ox, oy): bilinear over the four nearest texels of the
+    per-texel layer values and of the mesh coverage and coverage-weighted depth (maps: depth (H, W),
+    tau, count, mesh (H, W, 4))."""
     sx = (np.asarray(x) * 0.5 + 0.5) * size - 0.5
     sy = (np.asarray(y) * 0.5 + 0.5) * size - 0.5
     ix, iy = np.floor(sx), np.floor(sy)
     fx, fy = sx - ix, sy - iy
-    out_tau = out_n = 0.0
+    out_tau = out_n = mesh = behind = 0.0
     for dx, dy, w in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
         tx = np.clip(ix + dx, 0, size - 1).astype(int) + origin[0]
         ty = np.clip(iy + dy, 0, size - 1).astype(int) + origin[1]
-        dz = z - depth[ty, tx]
-        out_tau = out_tau + w * layer_value(dz, tau[ty, tx].astype(np.float64), ends)
-        out_n = out_n + w * layer_value(dz, count[ty, tx].astype(np.float64), ends)
-    return out_tau, out_n
+        dz = z - maps["depth"][ty, tx]
+        out_tau = out_tau + w * layer_value(dz, maps["tau"][ty, tx].astype(np.float64), ends)
+        out_n = out_n + w * layer_value(dz, maps["count"][ty, tx].astype(np.float64), ends)
+        behind = behind + w * np.maximum(dz, 0.0)
+        mesh = mesh + np.asarray(w)[..., None] * maps["mesh"][ty, tx, :2].astype(np.float64)
+    return out_tau, out_n, mesh_visibility(mesh, z, texel), behind
+
+
+PIXEL_QUANTILES = (1.0 / 6.0, 0.5, 5.0 / 6.0)  # the thirds' midpoints of a pixel's first hit
+PIXEL_TAU_SMALL = 1.0e-3                        # below it the first hit follows the density alone
+PIXEL_SHARE_MAX = 0.999
+
+
+def pixel_depths(tau, mean):
+    """(..., 3) depths behind a pixel's nearest strand at which its visible strands lie, for the pixel's
+    optical depth tau spread behind it with the density exp(-s / mean), ``mean`` its tau-weighted mean
+    depth behind the nearest strand (docs/shadows.md): the midpoints of the thirds of the first hit, whose
+    optical depth in front is -ln(1 - q (1 - exp(-tau)))."""
+    tau = np.asarray(tau, np.float64)[..., None]
+    q = np.asarray(PIXEL_QUANTILES)
+    safe = np.maximum(tau, PIXEL_TAU_SMALL)
+    share = np.where(tau < PIXEL_TAU_SMALL, q, -np.log1p(-q * -np.expm1(-safe)) / safe)
+    return -np.asarray(mean, np.float64)[..., None] * np.log1p(-np.minimum(share, PIXEL_SHARE_MAX))
+
+
+def pixel_mean_behind(tau, depth_moment, front_depth):
+    """A pixel's tau-weighted mean hair depth (the coverage pass's depth moment over its optical depth)
+    behind its nearest strand, at least 0."""
+    tau = np.asarray(tau, np.float64)
+    mean = np.asarray(depth_moment, np.float64) / np.maximum(tau, 1e-30)
+    return np.maximum(mean - np.asarray(front_depth, np.float64), 0.0)
+
+
+def pixel_behind_transmittance(tau, odds):
+    """The view ray's transmittance behind a pixel's visible strand, averaged over which strand is visible:
+    with coverages a_i, sum_i a_i prod_(j != i) (1 - a_j) / (1 - prod_j (1 - a_j)) from the summed optical
+    depth tau and coverage odds sum_i a_i / (1 - a_i); 1 for a single strand."""
+    transmitted = np.exp(-np.asarray(tau, np.float64))
+    return np.clip(transmitted * np.asarray(odds, np.float64) / np.maximum(1.0 - transmitted, PIXEL_TAU_SMALL * 1e-3),
+                   0.0, 1.0)
+
+
+OCCLUDED_STEP_DIVISOR = 64     # occluded_behind's tap spacing: the image height / this
+
+
+def occluded_behind(marks):
+    """(H, W): the share of each pixel's 5 x 5 neighbourhood (taps max(1, H // 64) apart, clamped to the
+    image) that the occluder pass marked (``marks`` (H, W), 1 where a mesh is): the meshes behind the
+    hair as TT's spread of directions meets them, soft at their silhouettes (gbuffer_read.glsl)."""
+    marks = np.asarray(marks, np.float64)
+    h, w = marks.shape
+    step = max(1, h // OCCLUDED_STEP_DIVISOR)
+    rows, cols = np.arange(h), np.arange(w)
+    out = np.zeros_like(marks)
+    for dy in range(-2, 3):
+        for dx in range(-2, 3):
+            out += marks[np.clip(rows + dy * step, 0, h - 1)][:, np.clip(cols + dx * step, 0, w - 1)]
+    return out / 25.0
+
+
+def view_depth(eye, p):
+    """Distance of points p (..., 3) along the view ray: eye = (camera position, 1) or (direction towards an
+    orthographic camera, 0) (shaders/view_depth.glsl)."""
+    eye, p = np.asarray(eye, np.float64), np.asarray(p, np.float64)
+    return np.linalg.norm(eye[:3] - p, axis=-1) if eye[3] > 0.5 else -p @ eye[:3]

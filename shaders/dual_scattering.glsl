@@ -15,6 +15,9 @@
 #define SHARED_WINDOW 4.0
 #define WEIGHT_REL 1.0e-3
 #define MS_SKIP 1.0e-3
+#define TT_AZIMUTH_WIDTH 0.4     /* TT's azimuthal width about phi = pi (radians) */
+#define TT_COS2_MIN 1.0e-4
+#define V_FLOOR 1.0e-30
 
 struct DualAverages {
   vec3 a_f;
@@ -356,12 +359,30 @@ vec3 shade_lobe(int lobe, HairParams prm, vec2 o, vec2 l, float lam_j, int flags
                               : shade_lobe_srbf(lobe, prm, o.x, o.y, l.x, l.y, lam_j);
 }
 
+/* TT's share of light j's visibility (docs/shadows.md): TT takes its light from behind the strand, along
+ * -wo, where the hair behind the visible strands and the meshes behind the hair block it (v_behind);
+ * the product of the light's and TT's Gaussians in (theta, phi) lies a fraction f of the way from the
+ * light's axis (visibility v_light) to there, and the visibility is interpolated geometrically */
+float tt_visibility(HairParams prm, vec2 l, float lam_j, float v_light, float v_behind)
+{
+  float light_var = 0.5 * lam_j * lam_j;
+  float c = cos(l.x);
+  float light_var_phi = light_var / max(c * c, TT_COS2_MIN);
+  float f = light_var / (light_var + 4.0 * prm.beta.y * prm.beta.y) *
+            light_var_phi / (light_var_phi + TT_AZIMUTH_WIDTH * TT_AZIMUTH_WIDTH);
+  return pow(max(v_light, V_FLOOR), 1.0 - f) * pow(max(v_behind, V_FLOOR), f);
+}
+
 /* §7.6, §5.5: per lobe the V_j-shadowed single scattering and the multiple scattering, summed over the
- * SRBF lights of the uniform buffer; V_j = exp(-tau_j) and n_j from the opacity maps at p when bound
- * (else 1 and 0).  Flags (a compile-time constant at the call, so unused terms compile away): lobe
+ * SRBF lights of the uniform buffer; V_j = exp(-tau_j) and n_j from the opacity maps when bound (else 1
+ * and 0), averaged over the pixel's visible strands at depths pixel.xyz behind p along the view ray; the meshes'
+ * visibility scales the direct terms and all the multiple scattering of the light (it enters the hair
+ * from outside).  ``pixel``: xyz the depths, w the transmittance behind the visible strands along the view
+ * ray (gbuffer_read.glsl visible_hair), which TT's share of the visibility leans towards.  Flags (a
+ * compile-time constant at the call, so unused terms compile away): lobe
  * bits 1, 2, 4; 8 multiple scattering; 16 V_j on the direct terms; 32 maps bound; 128 directional lights. */
-void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, int flags, out vec3 r, out vec3 tt, out vec3 trt,
-           out vec3 ms)
+void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, vec4 pixel, int flags, out vec3 r, out vec3 tt,
+           out vec3 trt, out vec3 ms)
 {
   vec2 o = hair_frame(wo, u, v);
   r = vec3(0.0);
@@ -375,22 +396,25 @@ void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, int flags, out vec3 
     }
     vec4 axis_lam = hair.light_axis_lam[j];
     vec2 l = hair_frame(axis_lam.xyz, u, v);
-    vec2 tau_n = ((flags & 32) != 0) ? opacity_lookup(j, p) : vec2(0.0);
-    float visibility = exp(-tau_n.x);
-    float direct = ((flags & 16) != 0) ? visibility : 1.0;
+    vec4 v_n = ((flags & 32) != 0) ? pixel_visibility(j, p, -wo, pixel.xyz) : vec4(1.0, 0.0, 1.0, 1.0);
+    float direct = ((flags & 16) != 0) ? v_n.x : 1.0;
     if (direct >= V_SKIP) {
+      vec3 lobe_v = vec3(direct);
+      if ((flags & 50) == 50) {       /* TT, shadows and maps */
+        lobe_v.y = tt_visibility(prm, l, axis_lam.w, direct, pixel.w);
+      }
       if ((flags & 1) != 0) {
-        r += amp * direct * shade_lobe(0, prm, o, l, axis_lam.w, flags);
+        r += amp * lobe_v.x * shade_lobe(0, prm, o, l, axis_lam.w, flags);
       }
       if ((flags & 2) != 0) {
-        tt += amp * direct * shade_lobe(1, prm, o, l, axis_lam.w, flags);
+        tt += amp * lobe_v.y * shade_lobe(1, prm, o, l, axis_lam.w, flags);
       }
       if ((flags & 4) != 0) {
-        trt += amp * direct * shade_lobe(2, prm, o, l, axis_lam.w, flags);
+        trt += amp * lobe_v.z * shade_lobe(2, prm, o, l, axis_lam.w, flags);
       }
     }
     if ((flags & 8) != 0) {
-      ms += amp * dual_light(prm, o.x, o.y, l.x, l.y, axis_lam.w, visibility, tau_n.y, direct);
+      ms += amp * v_n.w * dual_light(prm, o.x, o.y, l.x, l.y, axis_lam.w, v_n.z, v_n.y, direct / max(v_n.w, 1.0e-30));
     }
   }
 }

@@ -4,6 +4,7 @@
 #define ALPHA_LIMIT vec3(30.0 * PI / 180.0, 30.0 * PI / 180.0, 45.0 * PI / 180.0)
 #define BETA_MIN (0.1 * PI / 180.0)
 #define BETA_MAX (60.0 * PI / 180.0)
+#define OCCLUDED_STEP_DIVISOR 64      /* occluded_behind's tap spacing: the image height / this */
 
 /* the uniform parameters with the strand's overrides: per-lobe shift and width scales (w: caustic width
  * scale, eccentricity or 0), absorption (rgb, < 0: none; w: IOR or 0) and the glint, d_f and d_b scales,
@@ -40,4 +41,30 @@ bool hair_pixel(ivec2 p, out vec3 u, out vec3 v, out vec3 wo, out vec3 pos, out 
   prm = hair_params(texelFetch(gb_shift, p, 0), texelFetch(gb_width, p, 0), texelFetch(gb_sigma, p, 0),
                     vec3(n.w, position.w, t.w - 1.0));
   return t.w > 0.0;
+}
+
+/* the share of pixel p's neighbourhood (5 x 5 taps about 1/16 of the image height across) that the
+ * occluder pass marked: the meshes behind the hair as TT's spread of directions meets them, soft at
+ * their silhouettes (docs/shadows.md) */
+float occluded_behind(ivec2 p)
+{
+  ivec2 size = textureSize(gb_coverage, 0);
+  int step = max(1, size.y / OCCLUDED_STEP_DIVISOR);
+  float sum = 0.0;
+  for (int k = 0; k < 25; k++) {
+    ivec2 q = clamp(p + (ivec2(k % 5, k / 5) - 2) * step, ivec2(0), size - 1);
+    sum += texelFetch(gb_coverage, q, 0).y;
+  }
+  return sum / 25.0;
+}
+
+/* pixel p's visible hair (opacity.glsl): xyz the depths behind its nearest strand (at pos) where its
+ * visible strands lie, from the coverage pass's optical depth x and depth moment z; w the view ray's
+ * transmittance behind them, from x and the coverage odds w, less where occluders are behind */
+vec4 visible_hair(ivec2 p, vec3 pos)
+{
+  vec4 cover = texelFetch(gb_coverage, p, 0);
+  float mean_behind = max(cover.z / max(cover.x, 1.0e-30) - view_depth(pos), 0.0);
+  return vec4(pixel_depths(cover.x, mean_behind),
+              pixel_behind_transmittance(cover.x, cover.w) * (1.0 - occluded_behind(p)));
 }

@@ -19,6 +19,6 @@ void main()
     return;
   }
   vec3 r, tt, trt, ms;
-  shade(prm, u, v, wo, pos, SHADE_FLAGS, r, tt, trt, ms);
+  shade(prm, u, v, wo, pos, visible_hair(p, pos), SHADE_FLAGS, r, tt, trt, ms);
   o_ms_half = vec4(ms, 1.0);
 }

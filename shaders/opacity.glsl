@@ -2,6 +2,11 @@
  * of (optical depth, hair count) at a point (mirrors precompute/opacity.py, ALGORITHM.md §6).  All maps
  * share one atlas; light j's square tile of shadow.grid.y texels sits at column j % grid.x, row j / grid.x. */
 
+#define PIXEL_TAU_SMALL 1.0e-3
+#define PIXEL_SHARE_MAX 0.999
+#define MESH_STEP 4.0               /* width of the mesh shadow's depth step, in texels */
+#define MESH_COVERAGE_MIN 1.0e-6
+
 /* texel origin of light j's tile */
 ivec2 tile_origin(int j)
 {
@@ -27,8 +32,19 @@ float layer_value(float dz, vec4 cumulative)
   return (dz <= 0.0) ? 0.0 : dot(cumulative - c_prev, t);
 }
 
-/* (tau_j, n_j) at p: bilinear over the four nearest texels of their layer values at p's depth */
-vec2 opacity_lookup(int j, vec3 p)
+/* the meshes' visibility at depth z from the filtered mesh coverage c and coverage-weighted depth c z_m
+ * around p: the covered fraction shadows where p lies behind the mean mesh depth, with a soft step
+ * MESH_STEP texels wide (docs/shadows.md: mesh shadows) */
+float mesh_visibility(vec2 coverage_depth, float z)
+{
+  float mean_depth = coverage_depth.y / max(coverage_depth.x, MESH_COVERAGE_MIN);
+  float behind = clamp((z - mean_depth) / (MESH_STEP * shadow.params.y) + 0.5, 0.0, 1.0);
+  return 1.0 - min(coverage_depth.x, 1.0) * behind;
+}
+
+/* (tau_j, n_j, mesh visibility, depth behind the texels' first strands) at p: bilinear over the four
+ * nearest texels of their layer values at p's depth and of the mesh coverage and coverage-weighted depth */
+vec4 opacity_lookup(int j, vec3 p)
 {
   vec3 q = light_space(j, p);
   int size = shadow.grid.y;
@@ -37,13 +53,49 @@ vec2 opacity_lookup(int j, vec3 p)
   vec2 f = s - i0;
   ivec2 origin = tile_origin(j);
   float z = q.z - shadow.params.x;
-  vec2 acc = vec2(0.0);
+  vec3 acc = vec3(0.0);
+  vec2 mesh = vec2(0.0);
   for (int k = 0; k < 4; k++) {
     ivec2 o = ivec2(k & 1, k >> 1);
     ivec2 texel = origin + clamp(ivec2(i0) + o, ivec2(0), ivec2(size - 1));
     float w = ((o.x == 1) ? f.x : 1.0 - f.x) * ((o.y == 1) ? f.y : 1.0 - f.y);
     float dz = z - texelFetch(om_depth, texel, 0).r;
-    acc += w * vec2(layer_value(dz, texelFetch(om_tau, texel, 0)), layer_value(dz, texelFetch(om_count, texel, 0)));
+    acc += w * vec3(layer_value(dz, texelFetch(om_tau, texel, 0)), layer_value(dz, texelFetch(om_count, texel, 0)),
+                    max(dz, 0.0));
+    mesh += w * texelFetch(om_mesh, texel, 0).xy;
   }
-  return acc;
+  return vec4(acc.xy, mesh_visibility(mesh, z), acc.z);
+}
+
+/* the depths behind a pixel's nearest strand at which its visible strands lie, for the pixel's optical
+ * depth tau spread behind it with the density exp(-s / mean) (mean: its tau-weighted mean depth behind
+ * the nearest strand): the midpoints of the thirds of the first hit, whose optical depth in front is
+ * -ln(1 - q (1 - exp(-tau))) (docs/shadows.md) */
+vec3 pixel_depths(float tau, float mean)
+{
+  vec3 q = vec3(1.0 / 6.0, 0.5, 5.0 / 6.0);
+  vec3 share = (tau < PIXEL_TAU_SMALL) ? q : -log(1.0 - q * (1.0 - exp(-tau))) / tau;
+  return -mean * log(1.0 - min(share, vec3(PIXEL_SHARE_MAX)));
+}
+
+/* the view ray's transmittance behind a pixel's visible strand, averaged over which strand is visible:
+ * with coverages a_i, sum_i a_i prod_(j != i) (1 - a_j) / (1 - prod_j (1 - a_j)), from the summed optical
+ * depth tau and coverage odds sum_i a_i / (1 - a_i); 1 for a single strand */
+float pixel_behind_transmittance(float tau, float odds)
+{
+  float transmitted = exp(-tau);
+  return clamp(transmitted * odds / max(1.0 - transmitted, PIXEL_TAU_SMALL * 1.0e-3), 0.0, 1.0);
+}
+
+/* (V_j of the hair and meshes, n_j, V_j of the hair alone, V_j of the meshes) of light j averaged over the
+ * pixel's visible strands: at p and the depths behind it along the unit view ray ``into`` */
+vec4 pixel_visibility(int j, vec3 p, vec3 into, vec3 depths)
+{
+  vec4 acc = vec4(0.0);
+  for (int k = 0; k < 3; k++) {
+    vec4 l = opacity_lookup(j, p + into * depths[k]);
+    float hair_v = exp(-l.x);
+    acc += vec4(hair_v * l.z, l.y, hair_v, l.z);
+  }
+  return acc / 3.0;
 }

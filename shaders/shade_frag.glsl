@@ -38,7 +38,7 @@ void main()
     return;
   }
   vec3 r, tt, trt, ms;
-  shade(prm, u, v, wo, pos, SHADE_FLAGS, r, tt, trt, ms);
+  shade(prm, u, v, wo, pos, visible_hair(p, pos), SHADE_FLAGS, r, tt, trt, ms);
   if ((SHADE_FLAGS & 64) != 0) {
     ms = upsampled_ms(p);
   }

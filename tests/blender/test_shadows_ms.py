@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from hair_lookdev.addon import extract, groom
+from hair_lookdev.addon import demo, extract, groom
 from hair_lookdev.addon.opacity_maps import ShadowSettings
 from hair_lookdev.addon.renderer import HairRenderer
-from hair_lookdev.precompute import dual_scattering
+from hair_lookdev.precompute import dual_scattering, opacity
 from hair_lookdev.precompute.params import LOBES, HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
 
@@ -85,9 +85,9 @@ def test_slab_gives_the_expected_counts_and_transmittance(small_maps):
     np.testing.assert_allclose(np.exp(-tau), np.exp(-expect_tau), rtol=0.03)
     # the lookup: in front of the slab nothing, behind it all five planes
     grid = np.stack(np.meshgrid(np.linspace(-0.05, 0.05, 16), np.linspace(-0.05, 0.05, 16)), -1).reshape(-1, 2)
-    t, n = maps.lookup(0, np.column_stack([grid, np.full(len(grid), 0.02)]))
+    t, n, _, _ = maps.lookup(0, np.column_stack([grid, np.full(len(grid), 0.02)]))
     assert np.all(t == 0.0) and np.all(n == 0.0)
-    t, n = maps.lookup(0, np.column_stack([grid, np.full(len(grid), -0.2)]))
+    t, n, _, _ = maps.lookup(0, np.column_stack([grid, np.full(len(grid), -0.2)]))
     assert n.mean() == pytest.approx(expect_count[-1], rel=0.03)
     assert t.mean() == pytest.approx(expect_tau[-1], rel=0.03)
     r.drop_geometry("slab")
@@ -162,7 +162,13 @@ def test_glsl_matches_the_numpy_twins_per_pixel(small_maps, tabs, sigma, d_f, d_
     prm = HairParams(sigma_a=sigma, d_f=d_f, d_b=d_b)
     r.set_lighting(prm, THREE_LIGHTS)
     size = 48
-    images = r.render(vp, eye, size, size, pf, key="head")
+    r.set_occluders(demo.sphere_triangles(groom.HEAD_RADIUS))     # the head shadows the hair
+    try:
+        images = r.render(vp, eye, size, size, pf, key="head")
+        maps = r.opacity_maps("head")
+        data = maps.read()
+    finally:
+        r.set_occluders(np.zeros((0, 3, 3)))
     gb = r.read_gbuffer(size, size)
     hair = gb["tangent"][..., 3] > 0
     u = gb["tangent"][hair, :3]
@@ -172,15 +178,20 @@ def test_glsl_matches_the_numpy_twins_per_pixel(small_maps, tabs, sigma, d_f, d_
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     wo = gb["view"][hair, :3]
     p = gb["position"][hair, :3]
-    maps = r.opacity_maps("head")
-    data = maps.read()
-    tau_n = [maps.lookup(j, p, data) for j in range(len(THREE_LIGHTS.lam))]
-    vis = np.exp(-np.stack([t for t, _ in tau_n], -1)).astype(np.float32)
-    count = np.stack([c for _, c in tau_n], -1).astype(np.float32)
-    print(f"V in [{vis.min():.3f}, {vis.max():.3f}], n up to {count.max():.2f}")
-    assert vis.min() < 0.5 and count.max() > 1.0, "the groom shadows itself"
+    cover = gb["coverage"][hair]
+    front = opacity.view_depth(eye, p)
+    depths = opacity.pixel_depths(cover[:, 0], opacity.pixel_mean_behind(cover[:, 0], cover[:, 2], front))
+    assert np.median(depths[:, 1]) > 1e-3, "the pixels' hair lies behind their nearest strand"
+    vis, count, hair_v, mesh_v = (np.stack(x, -1).astype(np.float32) for x in zip(
+        *(maps.pixel_lookup(j, p, -wo, depths, data) for j in range(len(THREE_LIGHTS.lam)))))
+    print(f"V in [{vis.min():.3f}, {vis.max():.3f}], n up to {count.max():.2f}, mesh V from {mesh_v.min():.3f}")
+    assert hair_v.min() < 0.5 and count.max() > 1.0, "the groom shadows itself"
+    assert mesh_v.min() < 0.5 and mesh_v.max() == 1.0, "the head shadows the hair behind it, not the rest"
+    behind = opacity.pixel_behind_transmittance(cover[:, 0], cover[:, 3]) * (
+        1.0 - opacity.occluded_behind(gb["coverage"][..., 1])[hair])
+    assert behind.min() < 0.1 < 0.9 < behind.max(), "some strands have hair or the head behind them, some not"
     twin = dual_scattering.shade(prm, tabs, THREE_LIGHTS, u.astype(np.float32), v.astype(np.float32),
-                                 wo.astype(np.float32), vis, count)
+                                 wo.astype(np.float32), vis, count, hair=hair_v, mesh=mesh_v, behind=behind)
     alpha = 1.0 - np.exp(-gb["coverage"][hair, 0])
     for name in LOBES + ("MS",):
         got = images[name][hair, :3]

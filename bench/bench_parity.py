@@ -1,0 +1,183 @@
+"""Decomposed parity with Cycles (docs/validation.md): each stage of our renderer against Cycles'
+Principled Hair (Chiang, absorption matched) on the same scene, so a difference is pinned to a stage.
+
+Stages: the BSDF alone (white furnace on a flat patch of separated strands, per hair colour and view
+elevation), coverage (alpha of that patch), unshadowed single scattering (head grooms; Cycles: hair
+and head invisible to shadow rays, direct light only), visibility (shadowed / unshadowed single scattering),
+everything (Cycles 64 bounces against single + shadows + multiple scattering), and the MS gain (full /
+shadowed single) per channel.  Figures: mean colour ratio ours / Cycles per channel over the hair
+pixels, and the 4x4-block relative RMSE, each beside Cycles' own two-seed noise floor (seed 1 against
+seed 0 with the same metric).  Cycles renders are cached under bench/cache/ by their settings.
+
+Writes bench/results/parity.md and parity_<case>.png (Cycles | ours | difference per stage).
+Usage: bench_parity.py [--quick] [--samples N] [--size PX]
+"""
+import argparse
+import hashlib
+import json
+import math
+import os
+
+import common
+
+common.load_package()
+import numpy as np  # noqa: E402
+
+from hair_lookdev.addon import cycles, demo, extract, groom  # noqa: E402
+from hair_lookdev.addon.gpu_util import ensure_gpu_context  # noqa: E402
+from hair_lookdev.precompute import image_compare as compare, images, srbf  # noqa: E402
+from hair_lookdev.precompute.params import HairParams  # noqa: E402
+
+CACHE = os.path.join(common.ROOT, "bench", "cache")
+LOOKS = {"blond": (0.12, 0.2, 0.4), "brown": (0.6, 1.1, 2.0), "dark": (2.5, 3.4, 4.6)}
+# (case, head_groom arguments, HDRI, world rotation about z in degrees, strength, look)
+HEAD_CASES = (
+    ("straight", dict(n_strands=6000, length=0.28, seed=11), "forest", 0.0, 1.0, "brown"),
+    ("curly", dict(n_strands=6000, length=0.24, curl=0.02, seed=12), "city", 120.0, 1.3, "blond"),
+    ("long", dict(n_strands=8000, length=0.42, seed=13), "courtyard", 250.0, 1.0, "dark"),
+)
+FURNACE = (("blond", 0.0), ("blond", 35.0), ("dark", 0.0), ("dark", 35.0))
+N_LIGHTS = 40
+
+
+def head_scene(bpy, groom_args, hdri, rotation_deg, strength, prm, size):
+    """Head (black, so it only occludes) + groom + rotated HDRI world + the demo camera, size x size."""
+    path = demo.bundled_hdri(hdri)
+    scene, hair, cam, tris = demo.build_scene(path, rotation_z_deg=rotation_deg, strength=strength,
+                                              **groom_args)
+    hair.data.materials.append(cycles.hair_material("Reference", prm))
+    bpy.data.objects["Head"].data.materials.append(cycles.black_material())
+    scene.render.resolution_x = scene.render.resolution_y = size
+    return scene, hair, cam, tris
+
+
+def patch_scene(bpy, look, elevation_deg, size):
+    """A flat patch of separated straight strands (spacing 6 radii) in the x-z plane, tilted by the view
+    elevation, seen by an orthographic camera from -y under a white world."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.view_settings.view_transform = 'Standard'
+    radius, half = 2e-4, 0.02
+    xs = np.arange(-half, half, 6 * radius)
+    t = np.linspace(-half, half, 8)
+    el = math.radians(elevation_deg)
+    pos = np.zeros((len(xs), len(t), 3))
+    pos[..., 0] = xs[:, None]
+    pos[..., 1] = t[None, :] * math.sin(el)
+    pos[..., 2] = t[None, :] * math.cos(el)
+    prm = HairParams(sigma_a=LOOKS[look])
+    hair = groom.make_curves_object("Patch", pos.reshape(-1, 3), np.arange(len(xs) + 1) * len(t),
+                                    np.full(pos.size // 3, radius), scene.collection)
+    hair.data.materials.append(cycles.hair_material("Reference", prm))
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.data.type = 'ORTHO'
+    cam.data.ortho_scale = 2 * half * 0.8
+    scene.collection.objects.link(cam)
+    from mathutils import Matrix
+    cam.matrix_world = Matrix(np.linalg.inv(extract.look_at((0.0, -1.0, 0.0), (0.0, 0.0, 0.0))).tolist())
+    scene.camera = cam
+    world = bpy.data.worlds.new("White")
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    scene.world = world
+    scene.render.resolution_x = scene.render.resolution_y = size
+    return scene, hair, cam, np.zeros((0, 3, 3)), prm
+
+
+def cycles_render(scene, key, stage, seed, samples):
+    """Cycles' image of a stage, cached under bench/cache/ by its settings."""
+    os.makedirs(CACHE, exist_ok=True)
+    tag = hashlib.sha1(json.dumps([key, stage, seed, samples, 4 if stage == "unshadowed" else 3]).encode())
+    path = os.path.join(CACHE, f"{tag.hexdigest()[:16]}.exr")
+    if os.path.isfile(path):
+        return cycles.read_render(path)
+    return cycles.render_stage(scene, path, stage, samples, seed)
+
+
+def figures(ours, ref, ref2, mask):
+    """(mean ratio per channel, block RMSE) of ours against Cycles, and the same of Cycles' seed 1 against
+    its seed 0 (the noise floor)."""
+    return (compare.mean_ratio(ours, ref, mask), compare.block_rmse(ours, ref, mask),
+            compare.mean_ratio(ref2, ref, mask), compare.block_rmse(ref2, ref, mask))
+
+
+def fmt3(v):
+    return " ".join(f"{x:.2f}" for x in v)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--samples", type=int, default=512)
+    ap.add_argument("--size", type=int, default=128)
+    args = ap.parse_args()
+    import bpy
+    ensure_gpu_context()
+    samples, size = (64, 64) if args.quick else (args.samples, args.size)
+    rows, panels = [], {}
+    for look, elevation in FURNACE:
+        scene, hair, cam, tris, prm = patch_scene(bpy, look, elevation, size)
+        lights = srbf.fit_srbf(np.ones((64, 128, 3), np.float32), 8)[0]
+        ref, ref2 = (cycles_render(scene, ["furnace", look, elevation, size], "unshadowed", s, samples)
+                     for s in (0, 1))
+        ours = cycles.our_stages(hair, cam, tris, prm, lights, size)[0]["unshadowed"]
+        region = ref[..., 3] > -1.0
+        unpre = [x[region, :3].sum(0) / max(x[region, 3].sum(), 1e-12) for x in (ours, ref, ref2)]
+        rows.append((f"furnace {look} {elevation:.0f} deg", "BSDF energy (radiance / alpha)",
+                     fmt3(unpre[0] / unpre[1]), "-", fmt3(unpre[2] / unpre[1]), "-"))
+        alpha = [x[region, 3].mean() for x in (ours, ref, ref2)]
+        rows.append((f"furnace {look} {elevation:.0f} deg", "coverage (alpha)", f"{alpha[0] / alpha[1]:.3f}", "-",
+                     f"{alpha[2] / alpha[1]:.3f}", "-"))
+        print(rows[-2], rows[-1], flush=True)
+    for case, groom_args, hdri, rot, strength, look in HEAD_CASES:
+        prm = HairParams(sigma_a=LOOKS[look])
+        groom_args = dict(groom_args, n_strands=groom_args["n_strands"] // (4 if args.quick else 1))
+        scene, hair, cam, tris = head_scene(bpy, groom_args, hdri, rot, strength, prm, size)
+        key = [case, groom_args, hdri, rot, strength, look, size]
+        ref = {st: [cycles_render(scene, key, st, s, samples) for s in (0, 1)] for st in cycles.STAGES}
+        env, rotation, strength_ = extract.environment_from_world(scene.world)
+        lights = srbf.fit_srbf_cached(env, N_LIGHTS)[0].rotated(rotation).scaled(strength_)
+        ours, mask = cycles.our_stages(hair, cam, tris, prm, lights, size)
+        name = f"{case} ({look}, {hdri} {rot:.0f} deg)"
+        for st, label in (("unshadowed", "unshadowed single"), ("shadowed", "shadowed single"),
+                          ("full", "everything")):
+            m, e, m2, e2 = figures(ours[st], ref[st][0], ref[st][1], mask)
+            rows.append((name, label, fmt3(m), f"{e:.3f}", fmt3(m2), f"{e2:.3f}"))
+        vis = [compare.mean_ratio(o["shadowed"], o["unshadowed"], mask) for o in
+               (ours, {k: v[0] for k, v in ref.items()}, {k: v[1] for k, v in ref.items()})]
+        rows.append((name, "visibility (shadowed / unshadowed)", fmt3(vis[0] / vis[1]), "-",
+                     fmt3(vis[2] / vis[1]), "-"))
+        gain = [compare.mean_ratio(o["full"], o["shadowed"], mask) for o in
+                (ours, {k: v[0] for k, v in ref.items()}, {k: v[1] for k, v in ref.items()})]
+        rows.append((name, "MS gain (full / shadowed single): ours / Cycles", fmt3(gain[0] / gain[1]), "-",
+                     fmt3(gain[2] / gain[1]), "-"))
+        rows.append((name, "MS gain, Cycles (R G B)", fmt3(gain[1]), "-", "-", "-"))
+        for r_ in rows[-6:]:
+            print(r_, flush=True)
+        panels[case] = (ours, {k: v[0] for k, v in ref.items()}, mask)
+    header = ("scene", "stage", "ours / Cycles, mean colour (R G B)", "4x4-block rel. RMSE",
+              "Cycles seed 1 / seed 0 (noise floor)", "floor block RMSE")
+    common.save_text("parity.md", f"# Decomposed parity with Cycles, {size} px, {samples} spp, {N_LIGHTS} SRBF lights\n\n"
+                     "Cycles: Principled Hair (Chiang, absorption as ours), THICK_LINEAR curves, 1 px box filter, "
+                     "no clamping; the head is black diffuse.  Mean colours over the pixels whose nearest strand "
+                     "covers at least half the pixel in our render.\n\n" + common.markdown_table(header, rows))
+    save_panels(panels)
+
+
+def save_panels(panels):
+    """Per case: rows unshadowed, shadowed, full, visibility; columns Cycles | ours | |difference|."""
+    for case, (ours, ref, mask) in panels.items():
+        scale = np.percentile(ref["full"][..., :3].max(-1)[mask], 99)
+        rows = []
+        for st in ("unshadowed", "shadowed", "full"):
+            a, b = ref[st][..., :3] / scale, ours[st][..., :3] / scale
+            rows.append(np.concatenate([a, b, np.abs(a - b)], 1))
+        va, vb = compare.block_ratio(ref["shadowed"], ref["unshadowed"], mask), compare.block_ratio(ours["shadowed"], ours["unshadowed"], mask)
+        up = [np.kron(x, np.ones((compare.BLOCK, compare.BLOCK)))[..., None].repeat(3, -1) for x in (va, vb, np.abs(va - vb))]
+        h = rows[0].shape[0]
+        rows.append(np.concatenate([np.pad(u, ((0, h - u.shape[0]), (0, h - u.shape[1]), (0, 0))) for u in up], 1))
+        images.write_png(os.path.join(common.RESULTS, f"parity_{case}.png"), np.clip(np.concatenate(rows, 0), 0, 1))
+
+
+if __name__ == "__main__":
+    main()
