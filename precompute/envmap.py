@@ -17,6 +17,7 @@ REC709_LUMA = np.array([0.2126, 0.7152, 0.0722])
 # Lossy (DWA) EXRs hold tiny negatives (PLATFORM §5.1, about -0.002 on the bundled maps): negatives no
 # larger than this fraction of the mean radiance are compression noise, clamped without a warning.
 NEGATIVE_NOISE = 0.02
+HALF_MAX = 65504.0         # the largest finite half float: a brighter sun is stored as +Inf
 MIN_HEIGHT = 2
 
 
@@ -72,16 +73,24 @@ def sanitize(env):
     """Check an (H, W, 3|4) radiance array and make it usable -> (float32 (H, W, 3), warnings list).
 
     Rejected (EnvMapError): not (H, W, 3|4), integer/8-bit data, smaller than 4x2, not 2:1, all zero.
-    Sanitised with a warning: NaN, Inf and negative texels are set to 0 (negatives within
-    NEGATIVE_NOISE of the mean are lossy-compression noise and are clamped silently).
+    Sanitised with a warning: a +Inf texel is a sun clipped by a half-float file and is kept at the
+    largest finite value around it (at least HALF_MAX); NaN, -Inf and negative texels are set to 0
+    (negatives within NEGATIVE_NOISE of the mean are lossy-compression noise and are clamped silently).
     """
     env = np.asarray(env)
     _check_layout(env)
     rgb = env[..., :3].astype(np.float32)
     messages = []
+    clipped = rgb == np.inf
+    if clipped.any():
+        rgb = np.where(clipped, _clipped_sun_value(rgb), rgb)
+        messages.append(f"{int(clipped.any(-1).sum())} texels are +Inf: a sun clipped by its file format (half "
+                        f"float stores at most {HALF_MAX:g}), kept at the largest finite value around it or "
+                        f"{HALF_MAX:g}; the sun's true power is unknown and its light likely too dim: store "
+                        "the map as 32-bit float")
     bad = ~np.isfinite(rgb)
     if bad.any():
-        messages.append(f"{int(bad.any(-1).sum())} texels held NaN or Inf and were set to 0")
+        messages.append(f"{int(bad.any(-1).sum())} texels held NaN or -Inf and were dropped (set to 0)")
         rgb = np.where(bad, np.float32(0.0), rgb)
     noise = NEGATIVE_NOISE * float(np.abs(rgb).mean())
     strong = rgb < -noise
@@ -95,6 +104,16 @@ def sanitize(env):
     for m in messages:
         _warnings.warn(m, EnvMapWarning, stacklevel=2)
     return rgb, messages
+
+
+def _clipped_sun_value(rgb):
+    """(H, W, 3): per texel the largest finite radiance of its 3x3 neighbourhood (any channel; the map
+    wraps around in azimuth), at least HALF_MAX: the stand-in for a +Inf texel."""
+    finite = np.where(np.isfinite(rgb), rgb, np.float32(0.0)).max(axis=-1)
+    padded = np.pad(finite, ((1, 1), (0, 0)), mode="edge")
+    around = np.max([np.roll(padded, dx, axis=1)[1 + dy:padded.shape[0] - 1 + dy]
+                     for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0)
+    return np.maximum(around, np.float32(HALF_MAX))[..., None]
 
 
 def _check_layout(env: np.ndarray) -> None:

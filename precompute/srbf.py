@@ -159,6 +159,9 @@ class SRBFLights:
         return np.concatenate(out or [np.zeros((0, 3), self.amp.dtype)]).reshape(dirs.shape)
 
 
+NO_LIGHTS = SRBFLights(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)))
+
+
 @dataclasses.dataclass(frozen=True)
 class FitReport:
     """Fit quality on the fit grid (§4.5 step 6): solid-angle weighted relative L2 of the radiance,
@@ -291,6 +294,8 @@ def _solve_amplitudes(t: _Target, G, c0=None):
     """
     Gw = G * t.w
     A, s = Gw @ G.T, Gw.sum(axis=1)
+    if not float(s @ s) > 0.0:                  # no lobes, or none reaching a texel: nothing to solve
+        return np.zeros((len(G), 3)), np.zeros(3)
     mu = POWER_PENALTY * float(np.trace(A)) / float(s @ s)
     c = nnls_rgb(A + mu * np.outer(s, s), Gw @ t.L + mu * np.outer(s, t.power), c0)
     return c, mu * (s @ c - t.power)
@@ -588,11 +593,22 @@ def _fit_source(src: _Source, k: int, full_shape, grid, iterations: int) -> SRBF
         if error < best[0]:
             best = (error, lights)
         axes, lam = lights.axes, lights.lam
-    return best[1]
+    return _with_power(best[1], t.power)
+
+
+def _with_power(lights: SRBFLights, power) -> SRBFLights:
+    """The lights scaled per channel to carry ``power`` exactly: the fit keeps the power its texels'
+    sub-samples see, which for a lobe narrower than a sub-sample (a point-like sun) differs from its
+    integral by up to 0.3 %."""
+    kept = lights.light_power().sum(axis=0)
+    return lights.scaled(np.where(kept > 0.0, power / np.where(kept > 0.0, kept, 1.0), 1.0))
 
 
 def _fit_part(t: _Target, atoms: _Atoms, n: int, iterations: int, drop_power: float):
-    """Peel-off, refinement and final NNLS of n lobes on the fit grid (§4.5 steps 3–5)."""
+    """Peel-off, refinement and final NNLS of n lobes on the fit grid (§4.5 steps 3–5); none where the
+    part's power is at most drop_power (the map's power is in its bright sources)."""
+    if n == 0 or not float(t.power.sum()) > drop_power:
+        return NO_LIGHTS
     empty = np.zeros((0, 3))
     grow = functools.partial(_grow, t, atoms)
     axes, lam, c = grow(empty, np.zeros(0), empty, n)
@@ -608,6 +624,8 @@ def _final_lights(t: _Target, axes, lam, drop_power: float) -> SRBFLights:
     order = np.argsort(power, kind="stable")
     keep = np.sort(order[(np.cumsum(power[order]) > drop_power) & (power[order] > 0)])
     axes, lam = axes[keep], lam[keep]
+    if len(lam) == 0:                           # every lobe negligible (a map whose power is in its sources)
+        return NO_LIGHTS
     return SRBFLights(axes, lam, _solve_amplitudes(t, _design(t, axes, lam)[0])[0])
 
 
@@ -680,6 +698,8 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     rest = _fit_part(base, _atoms(grid), n - sum(len(p) for p in peaks), iterations,
                      drop_fraction * float(t.power.sum()))
     lights = _strongest_first(peaks + [rest])
+    if len(rest) == 0:          # the rest of the map was negligible: its power goes to the sources'
+        lights = _with_power(lights, t.power)
     F = rest.radiance(t.D) + _window_to_grid(
         sources, [_box(p, s.target) for p, s in zip(peaks, sources)], env.shape, grid)
     return lights, _report(t, F, lights, n, grid, time.perf_counter() - t0)

@@ -9,7 +9,7 @@ import pytest
 from scipy import integrate
 
 import support
-from hair_lookdev.precompute import envmap
+from hair_lookdev.precompute import envmap, srbf
 from hair_lookdev.precompute.envmap import EnvMap, EnvMapError, EnvMapWarning
 
 RNG = np.random.default_rng(7)
@@ -29,7 +29,7 @@ def _cycles_uv(d):
 
 
 def _write_exr(path, channels):
-    OpenEXR.File(HEADER, channels).write(str(path))
+    OpenEXR.File(dict(HEADER), channels).write(str(path))      # (the binding writes the data window into it)
     return str(path)
 
 
@@ -214,17 +214,33 @@ def _sky(h=16):
 
 
 def test_sanitize_nan_inf_negative_warns_and_zeroes():
+    """NaN, -Inf and negative texels are dropped (0); +Inf is a clipped sun, kept at least at the
+    largest finite half float, each with its own warning."""
     img = _sky()
     img[0, 0, 0], img[1, 1, 1], img[2, 2, 2], img[3, 3] = np.nan, np.inf, -np.inf, -5.0
     with pytest.warns(EnvMapWarning) as record:
         out, msgs = envmap.sanitize(img)
-    assert len(msgs) == 2 and len(record) == 2
-    assert "NaN or Inf" in msgs[0] and "negative" in msgs[1]
+    assert len(msgs) == 3 and len(record) == 3
+    assert "+Inf" in msgs[0] and "clipped" in msgs[0] and "NaN or -Inf" in msgs[1] and "negative" in msgs[2]
     assert np.isfinite(out).all() and out.min() == 0.0
-    assert out[0, 0, 0] == out[1, 1, 1] == out[2, 2, 2] == 0.0 and (out[3, 3] == 0).all()
+    assert out[0, 0, 0] == out[2, 2, 2] == 0.0 and (out[3, 3] == 0).all() and out[1, 1, 1] == envmap.HALF_MAX
     keep = np.ones(img.shape[:2], bool)
     keep[:4, :4] = False
     assert np.array_equal(out[keep], img[keep])
+
+
+def test_a_half_float_sun_stored_as_inf_keeps_its_light(tmp_path):
+    """A sun above 65504 in a half-float EXR reads back as +Inf: it stays the brightest light of the
+    map (at the largest finite value around it), where setting it to 0 lost the key light."""
+    img = np.full((32, 64, 3), 0.5, np.float32)
+    img[10:12, 20:22] = 1.0e6
+    path = _write_exr(tmp_path / "sun.exr", {c: img[..., k].astype(np.float16) for k, c in enumerate("RGB")})
+    with pytest.warns(EnvMapWarning, match="clipped"):
+        env = EnvMap.from_file(path)
+    assert np.all(env.radiance[10:12, 20:22] == envmap.HALF_MAX)
+    lights, _ = srbf.fit_srbf(env, 8)
+    sun = env.directions[10:12, 20:22].reshape(-1, 3).mean(axis=0)
+    assert lights.axes[np.argmax(lights.light_power().sum(-1))] @ (sun / np.linalg.norm(sun)) > 0.99
 
 
 def test_sanitize_clamps_compression_noise_silently():

@@ -400,3 +400,36 @@ def test_directional_duplicates_merge_exactly():
     assert count == 1 and isinstance(merged, DirectionalLights)
     np.testing.assert_allclose(merged.amp[0], [1.5, 1.5, 1.5])
     np.testing.assert_allclose(merged.axes[0], [0.0, 0.0, 1.0])
+
+
+def _hot_texel_map(seed, exponent, floor, height=64):
+    """A 2:1 map of floor radiance with one texel of 10^exponent at a random place (a point-like sun)."""
+    rng = np.random.default_rng(seed)
+    img = np.full((height, 2 * height, 3), floor, np.float32)
+    img[rng.integers(1, height - 1), rng.integers(0, 2 * height)] = np.float32(10.0 ** exponent)
+    return img
+
+
+@pytest.mark.parametrize("floor,exponent,n", [(0.0, 3, 8), (0.1, 10, 8), (0.0, 30, 2), (0.0, 7, 16)])
+def test_a_single_hot_texel_fits(floor, exponent, n):
+    """A black map with one lamp texel, or a dim one whose power is 99.99 % in a texel of 1e10: the
+    rest of the map is negligible, its lobes are all dropped, and the fit returns the source's light
+    (before, the final solve of no lobes divided by zero)."""
+    lights, report = srbf.fit_srbf(_hot_texel_map(0, exponent, floor), n)
+    assert 1 <= len(lights) <= n and np.all(np.isfinite(lights.amp)) and np.all(np.isfinite(lights.axes))
+    assert report.power_ratio == pytest.approx(1.0, abs=2e-3)
+
+
+@pytest.mark.parametrize("examples", [12, pytest.param(1000, marks=pytest.mark.stress)])
+def test_prop_hot_texel_maps_never_fail(examples):
+    """Property over hostile maps: one texel of 1e2-1e30 on a floor of 0-1 (a sun stored at any
+    intensity), any light count 1-16: no exception, finite lights, the power kept within 2e-3."""
+    @settings(max_examples=examples, deadline=None, derandomize=True,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(st.integers(0, 2 ** 31 - 1), st.floats(2.0, 30.0), st.sampled_from([0.0, 1e-3, 0.1, 1.0]),
+           st.integers(1, 16))
+    def check(seed, exponent, floor, n):
+        lights, report = srbf.fit_srbf(_hot_texel_map(seed, exponent, floor, 32), n, iterations=15)
+        assert 1 <= len(lights) <= n and np.all(np.isfinite(lights.amp))
+        assert report.power_ratio == pytest.approx(1.0, abs=2e-3)
+    check()
