@@ -113,6 +113,40 @@ def our_stages(hair, camera, occluders, prm, lights, size, tabs=None):
     return out, (gb["tangent"][..., 3] > 0) & (gb["coverage"][..., 0] > math.log(2.0))
 
 
+def patch_scene(prm, elevation_deg, size, roll_deg=0.0):
+    """A new scene of a flat patch of separated straight strands (spacing 6 radii, the look ``prm`` as a
+    Principled Hair material) in the x-z plane, tilted by the view elevation and turned by ``roll_deg``
+    in the image plane, an orthographic camera from -y at size x size and a white world: the furnace and
+    coverage stages (docs/validation.md).  -> (scene, hair, camera, no occluder triangles)."""
+    from mathutils import Matrix
+    from . import extract, groom
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.view_settings.view_transform = 'Standard'
+    radius, half = 2e-4, 0.02
+    xs = np.arange(-half, half, 6 * radius)
+    t = np.linspace(-half, half, 8)
+    el, roll = math.radians(elevation_deg), math.radians(roll_deg)
+    x, z = np.broadcast_to(xs[:, None], (len(xs), len(t))), t[None, :] * math.cos(el)
+    pos = np.stack([x * math.cos(roll) - z * math.sin(roll), np.broadcast_to(t[None, :] * math.sin(el), x.shape),
+                    x * math.sin(roll) + z * math.cos(roll)], -1)
+    hair = groom.make_curves_object("Patch", pos.reshape(-1, 3), np.arange(len(xs) + 1) * len(t),
+                                    np.full(pos.size // 3, radius), scene.collection)
+    hair.data.materials.append(hair_material("Reference", prm))
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.data.type = 'ORTHO'
+    cam.data.ortho_scale = 2 * half * 0.8
+    scene.collection.objects.link(cam)
+    cam.matrix_world = Matrix(np.linalg.inv(extract.look_at((0.0, -1.0, 0.0), (0.0, 0.0, 0.0))).tolist())
+    scene.camera = cam
+    world = bpy.data.worlds.new("White")
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    scene.world = world
+    scene.render.resolution_x = scene.render.resolution_y = size
+    return scene, hair, cam, np.zeros((0, 3, 3))
+
+
 def black_material(name="Black"):
     """A material that reflects nothing (a head that only occludes, in reference scenes)."""
     mat = bpy.data.materials.new(name)

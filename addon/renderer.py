@@ -265,7 +265,7 @@ class HairRenderer:
         for slot, (attr, length) in enumerate(VERTEX_CORE + (VERTEX_STRANDS if strands else ())):
             info.vertex_in(slot, 'FLOAT' if length == 1 else f'VEC{length}', attr)
         io = gpu.types.GPUStageInterfaceInfo("hair_ribbon_io" + ("_strands" if strands else ""))
-        varyings = (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('FLOAT', "v_coverage"))
+        varyings = (('VEC3', "v_tan"), ('VEC3', "v_nrm"), ('VEC3', "v_pos"), ('VEC2', "v_footprint"))
         if strands:
             varyings += (('VEC4', "v_sigma"), ('VEC3', "v_shift"), ('VEC3', "v_width"), ('VEC2', "v_optics"),
                          ('VEC4', "v_scatter"))

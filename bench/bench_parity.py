@@ -15,7 +15,6 @@ Usage: bench_parity.py [--quick] [--samples N] [--size PX]
 import argparse
 import hashlib
 import json
-import math
 import os
 
 import common
@@ -23,7 +22,7 @@ import common
 common.load_package()
 import numpy as np  # noqa: E402
 
-from hair_lookdev.addon import cycles, demo, extract, groom  # noqa: E402
+from hair_lookdev.addon import cycles, demo, extract  # noqa: E402
 from hair_lookdev.addon.gpu_util import ensure_gpu_context  # noqa: E402
 from hair_lookdev.precompute import image_compare as compare, images, srbf  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
@@ -49,39 +48,6 @@ def head_scene(bpy, groom_args, hdri, rotation_deg, strength, prm, size):
     bpy.data.objects["Head"].data.materials.append(cycles.black_material())
     scene.render.resolution_x = scene.render.resolution_y = size
     return scene, hair, cam, tris
-
-
-def patch_scene(bpy, look, elevation_deg, size):
-    """A flat patch of separated straight strands (spacing 6 radii) in the x-z plane, tilted by the view
-    elevation, seen by an orthographic camera from -y under a white world."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    scene.view_settings.view_transform = 'Standard'
-    radius, half = 2e-4, 0.02
-    xs = np.arange(-half, half, 6 * radius)
-    t = np.linspace(-half, half, 8)
-    el = math.radians(elevation_deg)
-    pos = np.zeros((len(xs), len(t), 3))
-    pos[..., 0] = xs[:, None]
-    pos[..., 1] = t[None, :] * math.sin(el)
-    pos[..., 2] = t[None, :] * math.cos(el)
-    prm = HairParams(sigma_a=LOOKS[look])
-    hair = groom.make_curves_object("Patch", pos.reshape(-1, 3), np.arange(len(xs) + 1) * len(t),
-                                    np.full(pos.size // 3, radius), scene.collection)
-    hair.data.materials.append(cycles.hair_material("Reference", prm))
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.data.type = 'ORTHO'
-    cam.data.ortho_scale = 2 * half * 0.8
-    scene.collection.objects.link(cam)
-    from mathutils import Matrix
-    cam.matrix_world = Matrix(np.linalg.inv(extract.look_at((0.0, -1.0, 0.0), (0.0, 0.0, 0.0))).tolist())
-    scene.camera = cam
-    world = bpy.data.worlds.new("White")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    scene.world = world
-    scene.render.resolution_x = scene.render.resolution_y = size
-    return scene, hair, cam, np.zeros((0, 3, 3)), prm
 
 
 def cycles_render(scene, key, stage, seed, samples):
@@ -116,7 +82,8 @@ def main():
     samples, size = (64, 64) if args.quick else (args.samples, args.size)
     rows, panels = [], {}
     for look, elevation in FURNACE:
-        scene, hair, cam, tris, prm = patch_scene(bpy, look, elevation, size)
+        prm = HairParams(sigma_a=LOOKS[look])
+        scene, hair, cam, tris = cycles.patch_scene(prm, elevation, size)
         lights = srbf.fit_srbf(np.ones((64, 128, 3), np.float32), 8)[0]
         ref, ref2 = (cycles_render(scene, ["furnace", look, elevation, size], "unshadowed", s, samples)
                      for s in (0, 1))
@@ -129,6 +96,14 @@ def main():
         rows.append((f"furnace {look} {elevation:.0f} deg", "coverage (alpha)", f"{alpha[0] / alpha[1]:.3f}", "-",
                      f"{alpha[2] / alpha[1]:.3f}", "-"))
         print(rows[-2], rows[-1], flush=True)
+    prm = HairParams(sigma_a=LOOKS["dark"])
+    scene, hair, cam, tris = cycles.patch_scene(prm, 0.0, 64, roll_deg=30.0)
+    ref, ref2 = (cycles_render(scene, ["edges", 64], "unshadowed", s, 1024) for s in (0, 1))
+    ours = cycles.our_stages(hair, cam, tris, prm, srbf.fit_srbf(np.ones((64, 128, 3), np.float32), 8)[0], 64)[0]
+    rms = [float(np.sqrt(np.mean(np.square(x[..., 3] - ref[..., 3])))) for x in (ours["unshadowed"], ref2)]
+    rows.append(("strands at 30 deg in the image, 64 px, 1024 spp", "per-pixel RMS of alpha (strand edges)",
+                 f"{rms[0]:.4f}", "-", f"{rms[1]:.4f}", "-"))
+    print(rows[-1], flush=True)
     for case, groom_args, hdri, rot, strength, look in HEAD_CASES:
         prm = HairParams(sigma_a=LOOKS[look])
         groom_args = dict(groom_args, n_strands=groom_args["n_strands"] // (4 if args.quick else 1))

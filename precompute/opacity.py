@@ -98,16 +98,16 @@ def lookup(maps, origin, size, x, y, z, ends, texel):
     return out_tau, out_n, mesh_visibility(mesh, z, texel), behind
 
 
-PIXEL_QUANTILES = (1.0 / 6.0, 0.5, 5.0 / 6.0)  # the thirds' midpoints of a pixel's first hit
+PIXEL_QUANTILES = ((3.0 - 3.0 ** 0.5) / 6.0, (3.0 + 3.0 ** 0.5) / 6.0)  # Gauss-Legendre nodes on a pixel's first hit
 PIXEL_TAU_SMALL = 1.0e-3                        # below it the first hit follows the density alone
 PIXEL_SHARE_MAX = 0.999
 
 
 def pixel_depths(tau, mean):
-    """(..., 3) depths behind a pixel's nearest strand at which its visible strands lie, for the pixel's
+    """(..., 2) depths behind a pixel's nearest strand at which its visible strands lie, for the pixel's
     optical depth tau spread behind it with the density exp(-s / mean), ``mean`` its tau-weighted mean
-    depth behind the nearest strand (docs/shadows.md): the midpoints of the thirds of the first hit, whose
-    optical depth in front is -ln(1 - q (1 - exp(-tau)))."""
+    depth behind the nearest strand (docs/shadows.md): the two Gauss-Legendre nodes q of the first hit's
+    distribution, whose optical depth in front is -ln(1 - q (1 - exp(-tau)))."""
     tau = np.asarray(tau, np.float64)[..., None]
     q = np.asarray(PIXEL_QUANTILES)
     safe = np.maximum(tau, PIXEL_TAU_SMALL)

@@ -4,9 +4,19 @@
  * a / (1 - a), from which the transmittance behind the visible strands follows (docs/shadows.md: the
  * visible strands of a pixel).  A batch of every k-th strand (thin far hair) counts each k times
  * (u_pixel.y = k). */
+/* the share of the pixel's box a strand covers, across it: the overlap of [-1/2, 1/2] with the strand's
+ * band [d - r, d + r] (d its centre line's distance from the pixel centre, r its radius, in pixels), so
+ * edges are antialiased and a thin strand covers 2 r per pixel of length as before (docs/shadows.md) */
+float strand_coverage(vec2 footprint)
+{
+  float d = footprint.x;
+  float r = footprint.y;
+  return clamp(d + r, -0.5, 0.5) - clamp(d - r, -0.5, 0.5);
+}
+
 void main()
 {
-  float alpha_s = min(v_coverage, 0.9999);
+  float alpha_s = min(strand_coverage(v_footprint), 0.9999);
   float tau = -log(1.0 - alpha_s) * u_pixel.y;
   o_tau = vec4(tau, 0.0, tau * view_depth(v_pos), alpha_s / (1.0 - alpha_s) * u_pixel.y);
 }

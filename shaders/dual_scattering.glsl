@@ -375,9 +375,9 @@ float tt_visibility(HairParams prm, vec2 l, float lam_j, float v_light, float v_
 
 /* §7.6, §5.5: per lobe the V_j-shadowed single scattering and the multiple scattering, summed over the
  * SRBF lights of the uniform buffer; V_j = exp(-tau_j) and n_j from the opacity maps when bound (else 1
- * and 0), averaged over the pixel's visible strands at depths pixel.xyz behind p along the view ray; the meshes'
+ * and 0), averaged over the pixel's visible strands at depths pixel.xy behind p along the view ray; the meshes'
  * visibility scales the direct terms and all the multiple scattering of the light (it enters the hair
- * from outside).  ``pixel``: xyz the depths, w the transmittance behind the visible strands along the view
+ * from outside).  ``pixel``: xy the depths, w the transmittance behind the visible strands along the view
  * ray (gbuffer_read.glsl visible_hair), which TT's share of the visibility leans towards.  Flags (a
  * compile-time constant at the call, so unused terms compile away): lobe
  * bits 1, 2, 4; 8 multiple scattering; 16 V_j on the direct terms; 32 maps bound; 128 directional lights. */
@@ -396,7 +396,7 @@ void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, vec4 pixel, int flag
     }
     vec4 axis_lam = hair.light_axis_lam[j];
     vec2 l = hair_frame(axis_lam.xyz, u, v);
-    vec4 v_n = ((flags & 32) != 0) ? pixel_visibility(j, p, -wo, pixel.xyz) : vec4(1.0, 0.0, 1.0, 1.0);
+    vec4 v_n = ((flags & 32) != 0) ? pixel_visibility(j, p, -wo, pixel.xy) : vec4(1.0, 0.0, 1.0, 1.0);
     float direct = ((flags & 16) != 0) ? v_n.x : 1.0;
     if (direct >= V_SKIP) {
       vec3 lobe_v = vec3(direct);

@@ -58,13 +58,13 @@ float occluded_behind(ivec2 p)
   return sum / 25.0;
 }
 
-/* pixel p's visible hair (opacity.glsl): xyz the depths behind its nearest strand (at pos) where its
+/* pixel p's visible hair (opacity.glsl): xy the depths behind its nearest strand (at pos) where its
  * visible strands lie, from the coverage pass's optical depth x and depth moment z; w the view ray's
  * transmittance behind them, from x and the coverage odds w, less where occluders are behind */
 vec4 visible_hair(ivec2 p, vec3 pos)
 {
   vec4 cover = texelFetch(gb_coverage, p, 0);
   float mean_behind = max(cover.z / max(cover.x, 1.0e-30) - view_depth(pos), 0.0);
-  return vec4(pixel_depths(cover.x, mean_behind),
+  return vec4(pixel_depths(cover.x, mean_behind), 0.0,
               pixel_behind_transmittance(cover.x, cover.w) * (1.0 - occluded_behind(p)));
 }

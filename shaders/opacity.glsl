@@ -4,6 +4,8 @@
 
 #define PIXEL_TAU_SMALL 1.0e-3
 #define PIXEL_SHARE_MAX 0.999
+#define PIXEL_NODE_LOW 0.2113249      /* (1 -+ 1 / sqrt 3) / 2 */
+#define PIXEL_NODE_HIGH 0.7886751
 #define MESH_STEP 4.0               /* width of the mesh shadow's depth step, in texels */
 #define MESH_COVERAGE_MIN 1.0e-6
 
@@ -69,13 +71,13 @@ vec4 opacity_lookup(int j, vec3 p)
 
 /* the depths behind a pixel's nearest strand at which its visible strands lie, for the pixel's optical
  * depth tau spread behind it with the density exp(-s / mean) (mean: its tau-weighted mean depth behind
- * the nearest strand): the midpoints of the thirds of the first hit, whose optical depth in front is
- * -ln(1 - q (1 - exp(-tau))) (docs/shadows.md) */
-vec3 pixel_depths(float tau, float mean)
+ * the nearest strand): the two Gauss-Legendre nodes q of the first hit's distribution, whose optical
+ * depth in front is -ln(1 - q (1 - exp(-tau))) (docs/shadows.md) */
+vec2 pixel_depths(float tau, float mean)
 {
-  vec3 q = vec3(1.0 / 6.0, 0.5, 5.0 / 6.0);
-  vec3 share = (tau < PIXEL_TAU_SMALL) ? q : -log(1.0 - q * (1.0 - exp(-tau))) / tau;
-  return -mean * log(1.0 - min(share, vec3(PIXEL_SHARE_MAX)));
+  vec2 q = vec2(PIXEL_NODE_LOW, PIXEL_NODE_HIGH);
+  vec2 share = (tau < PIXEL_TAU_SMALL) ? q : -log(1.0 - q * (1.0 - exp(-tau))) / tau;
+  return -mean * log(1.0 - min(share, vec2(PIXEL_SHARE_MAX)));
 }
 
 /* the view ray's transmittance behind a pixel's visible strand, averaged over which strand is visible:
@@ -89,13 +91,13 @@ float pixel_behind_transmittance(float tau, float odds)
 
 /* (V_j of the hair and meshes, n_j, V_j of the hair alone, V_j of the meshes) of light j averaged over the
  * pixel's visible strands: at p and the depths behind it along the unit view ray ``into`` */
-vec4 pixel_visibility(int j, vec3 p, vec3 into, vec3 depths)
+vec4 pixel_visibility(int j, vec3 p, vec3 into, vec2 depths)
 {
   vec4 acc = vec4(0.0);
-  for (int k = 0; k < 3; k++) {
+  for (int k = 0; k < 2; k++) {
     vec4 l = opacity_lookup(j, p + into * depths[k]);
     float hair_v = exp(-l.x);
     acc += vec4(hair_v * l.z, l.y, hair_v, l.z);
   }
-  return acc / 3.0;
+  return 0.5 * acc;
 }

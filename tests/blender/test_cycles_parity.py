@@ -67,3 +67,19 @@ def test_multiple_scattering_gain_matches_cycles(parity):
     cyc, cyc2, ours = (ratio(images, "full", "shadowed", k, mask) for k in range(3))
     print("MS gain: Cycles", cyc, "ours", ours, "noise", np.abs(cyc2 / cyc - 1.0))
     assert np.all(np.abs(ours / cyc - 1.0) <= 0.15 + 3.0 * np.abs(cyc2 / cyc - 1.0))
+
+
+def test_strand_edges_cover_pixels_as_cycles_box_filter(gpu_context, tabs, tmp_path):
+    """Strands at 30 degrees across the image: each pixel's alpha against Cycles' 1 px box filter.  The
+    coverage of the pixel's box (coverage_frag.glsl) gives a per-pixel RMS of 0.037 here (0.024 at 64 px
+    and 1024 spp in the bench); sampling the pixel centre on a one-pixel ribbon, stair steps, gave 0.11
+    (0.18 in the bench), against 0.011 between Cycles' two seeds."""
+    size = 32
+    scene, hair, cam, tris = cycles.patch_scene(BROWN, 0.0, size, roll_deg=30.0)
+    ref, ref2 = (cycles.render_stage(scene, str(tmp_path / f"edges{seed}.exr"), "unshadowed", 256, seed)
+                 for seed in (0, 1))
+    lights = srbf.fit_srbf(np.ones((16, 32, 3), np.float32), 4)[0]
+    ours = cycles.our_stages(hair, cam, tris, BROWN, lights, size, tabs)[0]["unshadowed"]
+    rms, noise = (float(np.sqrt(np.mean(np.square(x[..., 3] - ref[..., 3])))) for x in (ours, ref2))
+    print(f"per-pixel RMS of alpha: ours {rms:.4f}, Cycles' seeds {noise:.4f}")
+    assert rms <= 0.05 + 3.0 * noise
