@@ -126,28 +126,31 @@ def pixel_mean_behind(tau, depth_moment, front_depth):
 def pixel_behind_transmittance(tau, odds):
     """The view ray's transmittance behind a pixel's visible strand, averaged over which strand is visible:
     with coverages a_i, sum_i a_i prod_(j != i) (1 - a_j) / (1 - prod_j (1 - a_j)) from the summed optical
-    depth tau and coverage odds sum_i a_i / (1 - a_i); 1 for a single strand."""
-    transmitted = np.exp(-np.asarray(tau, np.float64))
-    return np.clip(transmitted * np.asarray(odds, np.float64) / np.maximum(1.0 - transmitted, PIXEL_TAU_SMALL * 1e-3),
-                   0.0, 1.0)
+    depth tau and coverage odds sum_i a_i / (1 - a_i); 1 for a single strand, and where nothing is."""
+    tau = np.asarray(tau, np.float64)
+    transmitted = np.exp(-tau)
+    safe = np.where(tau < PIXEL_TAU_SMALL, 1.0, -np.expm1(-tau))
+    return np.where(tau < PIXEL_TAU_SMALL, 1.0, np.clip(transmitted * np.asarray(odds, np.float64) / safe, 0.0, 1.0))
 
 
-OCCLUDED_STEP_DIVISOR = 64     # occluded_behind's tap spacing: the image height / this
+OCCLUDED_STEP_DIVISOR = 64     # behind_transmittance_around's tap spacing: the image height / this
 
 
-def occluded_behind(marks):
-    """(H, W): the share of each pixel's 5 x 5 neighbourhood (taps max(1, H // 64) apart, clamped to the
-    image) that the occluder pass marked (``marks`` (H, W), 1 where a mesh is): the meshes behind the
-    hair as TT's spread of directions meets them, soft at their silhouettes (gbuffer_read.glsl)."""
-    marks = np.asarray(marks, np.float64)
-    h, w = marks.shape
+def behind_transmittance_around(coverage):
+    """(H, W): per pixel the mean over the hair and mesh pixels of its 5 x 5 neighbourhood (taps
+    max(1, H // 64) apart, clamped to the image) of each one's transmittance behind its strands, 0 where
+    the occluder pass marked a mesh (coverage: the coverage pass's (H, W, 4) image; gbuffer_read.glsl)."""
+    c = np.asarray(coverage, np.float64)
+    counts = ((c[..., 0] >= PIXEL_TAU_SMALL) | (c[..., 1] > 0.5)).astype(np.float64)
+    tap = np.stack([counts * pixel_behind_transmittance(c[..., 0], c[..., 3]) * (1.0 - c[..., 1]), counts], -1)
+    h, w = counts.shape
     step = max(1, h // OCCLUDED_STEP_DIVISOR)
     rows, cols = np.arange(h), np.arange(w)
-    out = np.zeros_like(marks)
+    out = np.zeros_like(tap)
     for dy in range(-2, 3):
         for dx in range(-2, 3):
-            out += marks[np.clip(rows + dy * step, 0, h - 1)][:, np.clip(cols + dx * step, 0, w - 1)]
-    return out / 25.0
+            out += tap[np.clip(rows + dy * step, 0, h - 1)][:, np.clip(cols + dx * step, 0, w - 1)]
+    return out[..., 0] / np.maximum(out[..., 1], 1.0)
 
 
 def view_depth(eye, p):

@@ -4,7 +4,7 @@
 #define ALPHA_LIMIT vec3(30.0 * PI / 180.0, 30.0 * PI / 180.0, 45.0 * PI / 180.0)
 #define BETA_MIN (0.1 * PI / 180.0)
 #define BETA_MAX (60.0 * PI / 180.0)
-#define OCCLUDED_STEP_DIVISOR 64      /* occluded_behind's tap spacing: the image height / this */
+#define OCCLUDED_STEP_DIVISOR 64      /* behind_transmittance_around's tap spacing: the image height / this */
 
 /* the uniform parameters with the strand's overrides: per-lobe shift and width scales (w: caustic width
  * scale, eccentricity or 0), absorption (rgb, < 0: none; w: IOR or 0) and the glint, d_f and d_b scales,
@@ -43,28 +43,30 @@ bool hair_pixel(ivec2 p, out vec3 u, out vec3 v, out vec3 wo, out vec3 pos, out 
   return t.w > 0.0;
 }
 
-/* the share of pixel p's neighbourhood (5 x 5 taps about 1/16 of the image height across) that the
- * occluder pass marked: the meshes behind the hair as TT's spread of directions meets them, soft at
- * their silhouettes (docs/shadows.md) */
-float occluded_behind(ivec2 p)
+/* the view ray's transmittance behind the visible strands around pixel p: the mean over the hair and mesh
+ * pixels among 5 x 5 taps about 1/16 of the image height across of each one's transmittance behind its
+ * strands (pixel_behind_transmittance of opacity.glsl; 0 where the occluder pass marked a mesh), as TT's
+ * spread of directions meets the hair and the meshes behind, soft at the meshes' silhouettes
+ * (docs/shadows.md) */
+float behind_transmittance_around(ivec2 p)
 {
   ivec2 size = textureSize(gb_coverage, 0);
   int step = max(1, size.y / OCCLUDED_STEP_DIVISOR);
-  float sum = 0.0;
+  vec2 sum = vec2(0.0);
   for (int k = 0; k < 25; k++) {
-    ivec2 q = clamp(p + (ivec2(k % 5, k / 5) - 2) * step, ivec2(0), size - 1);
-    sum += texelFetch(gb_coverage, q, 0).y;
+    vec4 cover = texelFetch(gb_coverage, clamp(p + (ivec2(k % 5, k / 5) - 2) * step, ivec2(0), size - 1), 0);
+    float counts = (cover.x >= PIXEL_TAU_SMALL || cover.y > 0.5) ? 1.0 : 0.0;
+    sum += counts * vec2(pixel_behind_transmittance(cover.x, cover.w) * (1.0 - cover.y), 1.0);
   }
-  return sum / 25.0;
+  return sum.x / max(sum.y, 1.0);
 }
 
 /* pixel p's visible hair (opacity.glsl): xy the depths behind its nearest strand (at pos) where its
  * visible strands lie, from the coverage pass's optical depth x and depth moment z; w the view ray's
- * transmittance behind them, from x and the coverage odds w, less where occluders are behind */
+ * transmittance behind them (behind_transmittance_around) */
 vec4 visible_hair(ivec2 p, vec3 pos)
 {
   vec4 cover = texelFetch(gb_coverage, p, 0);
   float mean_behind = max(cover.z / max(cover.x, 1.0e-30) - view_depth(pos), 0.0);
-  return vec4(pixel_depths(cover.x, mean_behind), 0.0,
-              pixel_behind_transmittance(cover.x, cover.w) * (1.0 - occluded_behind(p)));
+  return vec4(pixel_depths(cover.x, mean_behind), 0.0, behind_transmittance_around(p));
 }

@@ -82,11 +82,11 @@ vec2 pixel_depths(float tau, float mean)
 
 /* the view ray's transmittance behind a pixel's visible strand, averaged over which strand is visible:
  * with coverages a_i, sum_i a_i prod_(j != i) (1 - a_j) / (1 - prod_j (1 - a_j)), from the summed optical
- * depth tau and coverage odds sum_i a_i / (1 - a_i); 1 for a single strand */
+ * depth tau and coverage odds sum_i a_i / (1 - a_i); 1 for a single strand, and where nothing is */
 float pixel_behind_transmittance(float tau, float odds)
 {
   float transmitted = exp(-tau);
-  return clamp(transmitted * odds / max(1.0 - transmitted, PIXEL_TAU_SMALL * 1.0e-3), 0.0, 1.0);
+  return (tau < PIXEL_TAU_SMALL) ? 1.0 : clamp(transmitted * odds / (1.0 - transmitted), 0.0, 1.0);
 }
 
 /* (V_j of the hair and meshes, n_j, V_j of the hair alone, V_j of the meshes) of light j averaged over the

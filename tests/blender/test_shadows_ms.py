@@ -187,8 +187,7 @@ def test_glsl_matches_the_numpy_twins_per_pixel(small_maps, tabs, sigma, d_f, d_
     print(f"V in [{vis.min():.3f}, {vis.max():.3f}], n up to {count.max():.2f}, mesh V from {mesh_v.min():.3f}")
     assert hair_v.min() < 0.5 and count.max() > 1.0, "the groom shadows itself"
     assert mesh_v.min() < 0.5 and mesh_v.max() == 1.0, "the head shadows the hair behind it, not the rest"
-    behind = opacity.pixel_behind_transmittance(cover[:, 0], cover[:, 3]) * (
-        1.0 - opacity.occluded_behind(gb["coverage"][..., 1])[hair])
+    behind = opacity.behind_transmittance_around(gb["coverage"])[hair]
     assert behind.min() < 0.1 < 0.9 < behind.max(), "some strands have hair or the head behind them, some not"
     twin = dual_scattering.shade(prm, tabs, THREE_LIGHTS, u.astype(np.float32), v.astype(np.float32),
                                  wo.astype(np.float32), vis, count, hair=hair_v, mesh=mesh_v, behind=behind)
