@@ -270,8 +270,8 @@ class OpacityMaps:
             shader.uniform_sampler("om_" + name, self._atlas["tex"][name])
 
     def lookup(self, j, points, maps=None):
-        """(tau_j, n_j, mesh visibility, depth behind the first strands) at world points (..., 3) by the numpy
-        twin of the shader's lookup (tests)."""
+        """(tau_j, n_j, mesh visibility) at world points (..., 3) by the numpy twin of the shader's lookup
+        (tests)."""
         maps = self.read() if maps is None else maps
         f = self.frame
         x, y, z = opacity.light_space(points, f["centre"], f["radius"], f["e1"][j], f["e2"][j], f["xi"][j])
@@ -285,7 +285,7 @@ class OpacityMaps:
         maps = self.read() if maps is None else maps
         pts = np.asarray(points, np.float64)[..., None, :] + np.asarray(into, np.float64)[..., None, :] * \
             np.asarray(depths, np.float64)[..., None]
-        tau, n, mesh, _ = self.lookup(j, pts, maps)
+        tau, n, mesh = self.lookup(j, pts, maps)
         hair = np.exp(-tau)
         return (hair * mesh).mean(axis=-1), n.mean(axis=-1), hair.mean(axis=-1), mesh.mean(axis=-1)
 

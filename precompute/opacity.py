@@ -78,28 +78,26 @@ def mesh_visibility(coverage_depth, z, texel):
 
 
 def lookup(maps, origin, size, x, y, z, ends, texel):
-    """(tau, n, mesh visibility, depth behind the texels' first strands) at map coordinates (x, y, z) of one
-    light whose tile starts at texel ``origin`` (ox, oy): bilinear over the four nearest texels of the
-    per-texel layer values and of the mesh coverage and coverage-weighted depth (maps: depth (H, W),
-    tau, count, mesh (H, W, 4))."""
+    """(tau, n, mesh visibility) at map coordinates (x, y, z) of one light whose tile starts at texel
+    ``origin`` (ox, oy): bilinear over the four nearest texels of the per-texel layer values and of the
+    mesh coverage and coverage-weighted depth (maps: depth (H, W), tau, count, mesh (H, W, 4))."""
     sx = (np.asarray(x) * 0.5 + 0.5) * size - 0.5
     sy = (np.asarray(y) * 0.5 + 0.5) * size - 0.5
     ix, iy = np.floor(sx), np.floor(sy)
     fx, fy = sx - ix, sy - iy
-    out_tau = out_n = mesh = behind = 0.0
+    out_tau = out_n = mesh = 0.0
     for dx, dy, w in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
         tx = np.clip(ix + dx, 0, size - 1).astype(int) + origin[0]
         ty = np.clip(iy + dy, 0, size - 1).astype(int) + origin[1]
         dz = z - maps["depth"][ty, tx]
         out_tau = out_tau + w * layer_value(dz, maps["tau"][ty, tx].astype(np.float64), ends)
         out_n = out_n + w * layer_value(dz, maps["count"][ty, tx].astype(np.float64), ends)
-        behind = behind + w * np.maximum(dz, 0.0)
         mesh = mesh + np.asarray(w)[..., None] * maps["mesh"][ty, tx, :2].astype(np.float64)
-    return out_tau, out_n, mesh_visibility(mesh, z, texel), behind
+    return out_tau, out_n, mesh_visibility(mesh, z, texel)
 
 
-PIXEL_QUANTILES = ((3.0 - 3.0 ** 0.5) / 6.0, (3.0 + 3.0 ** 0.5) / 6.0)  # Gauss-Legendre nodes on a pixel's first hit
-PIXEL_TAU_SMALL = 1.0e-3                        # below it the first hit follows the density alone
+PIXEL_QUANTILES = ((3.0 - 3.0 ** 0.5) / 6.0, (3.0 + 3.0 ** 0.5) / 6.0)  # Gauss-Legendre nodes of the first hit
+PIXEL_TAU_SMALL = 1.0e-3        # below it the first hit follows the density alone
 PIXEL_SHARE_MAX = 0.999
 
 
@@ -130,7 +128,8 @@ def pixel_behind_transmittance(tau, odds):
     tau = np.asarray(tau, np.float64)
     transmitted = np.exp(-tau)
     safe = np.where(tau < PIXEL_TAU_SMALL, 1.0, -np.expm1(-tau))
-    return np.where(tau < PIXEL_TAU_SMALL, 1.0, np.clip(transmitted * np.asarray(odds, np.float64) / safe, 0.0, 1.0))
+    behind = np.clip(transmitted * np.asarray(odds, np.float64) / safe, 0.0, 1.0)
+    return np.where(tau < PIXEL_TAU_SMALL, 1.0, behind)
 
 
 OCCLUDED_STEP_DIVISOR = 64     # behind_transmittance_around's tap spacing: the image height / this

@@ -44,9 +44,9 @@ float mesh_visibility(vec2 coverage_depth, float z)
   return 1.0 - min(coverage_depth.x, 1.0) * behind;
 }
 
-/* (tau_j, n_j, mesh visibility, depth behind the texels' first strands) at p: bilinear over the four
- * nearest texels of their layer values at p's depth and of the mesh coverage and coverage-weighted depth */
-vec4 opacity_lookup(int j, vec3 p)
+/* (tau_j, n_j, mesh visibility) at p: bilinear over the four nearest texels of their layer values at p's
+ * depth and of the mesh coverage and coverage-weighted depth */
+vec3 opacity_lookup(int j, vec3 p)
 {
   vec3 q = light_space(j, p);
   int size = shadow.grid.y;
@@ -55,18 +55,17 @@ vec4 opacity_lookup(int j, vec3 p)
   vec2 f = s - i0;
   ivec2 origin = tile_origin(j);
   float z = q.z - shadow.params.x;
-  vec3 acc = vec3(0.0);
+  vec2 acc = vec2(0.0);
   vec2 mesh = vec2(0.0);
   for (int k = 0; k < 4; k++) {
     ivec2 o = ivec2(k & 1, k >> 1);
     ivec2 texel = origin + clamp(ivec2(i0) + o, ivec2(0), ivec2(size - 1));
     float w = ((o.x == 1) ? f.x : 1.0 - f.x) * ((o.y == 1) ? f.y : 1.0 - f.y);
     float dz = z - texelFetch(om_depth, texel, 0).r;
-    acc += w * vec3(layer_value(dz, texelFetch(om_tau, texel, 0)), layer_value(dz, texelFetch(om_count, texel, 0)),
-                    max(dz, 0.0));
+    acc += w * vec2(layer_value(dz, texelFetch(om_tau, texel, 0)), layer_value(dz, texelFetch(om_count, texel, 0)));
     mesh += w * texelFetch(om_mesh, texel, 0).xy;
   }
-  return vec4(acc.xy, mesh_visibility(mesh, z), acc.z);
+  return vec3(acc, mesh_visibility(mesh, z));
 }
 
 /* the depths behind a pixel's nearest strand at which its visible strands lie, for the pixel's optical
@@ -95,7 +94,7 @@ vec4 pixel_visibility(int j, vec3 p, vec3 into, vec2 depths)
 {
   vec4 acc = vec4(0.0);
   for (int k = 0; k < 2; k++) {
-    vec4 l = opacity_lookup(j, p + into * depths[k]);
+    vec3 l = opacity_lookup(j, p + into * depths[k]);
     float hair_v = exp(-l.x);
     acc += vec4(hair_v * l.z, l.y, hair_v, l.z);
   }

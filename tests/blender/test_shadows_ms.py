@@ -85,9 +85,9 @@ def test_slab_gives_the_expected_counts_and_transmittance(small_maps):
     np.testing.assert_allclose(np.exp(-tau), np.exp(-expect_tau), rtol=0.03)
     # the lookup: in front of the slab nothing, behind it all five planes
     grid = np.stack(np.meshgrid(np.linspace(-0.05, 0.05, 16), np.linspace(-0.05, 0.05, 16)), -1).reshape(-1, 2)
-    t, n, _, _ = maps.lookup(0, np.column_stack([grid, np.full(len(grid), 0.02)]))
+    t, n, _ = maps.lookup(0, np.column_stack([grid, np.full(len(grid), 0.02)]))
     assert np.all(t == 0.0) and np.all(n == 0.0)
-    t, n, _, _ = maps.lookup(0, np.column_stack([grid, np.full(len(grid), -0.2)]))
+    t, n, _ = maps.lookup(0, np.column_stack([grid, np.full(len(grid), -0.2)]))
     assert n.mean() == pytest.approx(expect_count[-1], rel=0.03)
     assert t.mean() == pytest.approx(expect_tau[-1], rel=0.03)
     r.drop_geometry("slab")
