@@ -48,7 +48,7 @@ def export_material(obj, look):
 
 
 def render_reference(scene, path, samples=128, bounces=64, seed=0, shape='THICK', box_filter=False):
-    """Render ``scene`` with Cycles as a reference (VALIDATION.md §4.3: CPU, no adaptive sampling, no
+    """Render ``scene`` with Cycles as a reference (docs/validation.md: CPU, no adaptive sampling, no
     denoising or clamping, thick curves, transparent film), ``bounces`` 0 for direct light only; ``shape``
     'THICK_LINEAR' draws the control polylines as our renderer does, ``box_filter`` a 1 px box pixel filter
     (Cycles' default Blackman-Harris blurs strands across pixels).  Writes a 32-bit EXR at ``path`` and

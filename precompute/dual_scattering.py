@@ -254,9 +254,8 @@ def shade(prm, tables, lights, u, v, wo, visibility, count, lobes=LOBES, multipl
     maps, ``hair`` and ``mesh`` (default: visibility and 1) are the hair's and the meshes' visibilities:
     the meshes' scales all the multiple scattering of the light (docs/shadows.md); ``behind`` (...) is
     the view ray's transmittance behind the visible strands, which TT's share leans towards
-    (tt_visibility).  shadows=False sets
-    V_j = 1 in the direct terms (single scattering and B^d) only; a light with V_j < V_SKIP adds no
-    single scattering (§5.5).  ``cap`` limits the single-scattering quadrature segments (the quality
+    (tt_visibility).  shadows=False sets V_j = 1 in the direct terms (single scattering and B^d) only;
+    a light with V_j < V_SKIP adds no single scattering (§5.5).  ``cap`` limits the single-scattering quadrature segments (the quality
     setting); multiple scattering keeps its full rule."""
     dtype = np.result_type(u, v, wo)
     theta_o, phi_o = cf.hair_frame(wo, u, v)
