@@ -15,7 +15,6 @@ import time
 import numpy as np
 
 from ..precompute import images, srbf
-from ..precompute.envmap import EnvMap
 from . import extract
 from .paths import user_cache
 from .opacity_maps import ShadowSettings
@@ -109,7 +108,7 @@ def environment(scene, env_path):
     if env_path is not None:
         if not os.path.isfile(env_path):
             raise BatchError(f"environment file not found: {env_path}")
-        return EnvMap.from_file(env_path), np.eye(3), 1.0
+        return extract.environment_file(env_path), np.eye(3), 1.0
     try:
         return extract.environment_from_world(scene.world)
     except ValueError as e:

@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import warnings
 
 import numpy as np
 
 from ..precompute import principled
-from ..precompute.envmap import EnvMap
+from ..precompute.envmap import EXR_MAGIC, EnvMap, EnvMapError
 from ..precompute.params import LOBES
 from .renderer import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_bytes
 
@@ -326,14 +327,39 @@ def environment_from_world(world):
     if mapping is not None and mapping.bl_idname == 'ShaderNodeMapping':
         from mathutils import Euler
         rotation = np.array(Euler(mapping.inputs["Rotation"].default_value, 'XYZ').to_matrix())
-    img = node.image
+    return _image_environment(node.image), rotation, strength
+
+
+def _image_environment(img):
+    """EnvMap of a Blender image's pixels (rows top-down)."""
     w, h = img.size
     if w == 0 or h == 0:
         raise ValueError(f"the environment image {img.name!r} has no pixels (missing file?)")
     a = np.empty(w * h * img.channels, np.float32)
     img.pixels.foreach_get(a)
-    env = EnvMap.from_array(a.reshape(h, w, img.channels)[::-1])
-    return env, rotation, strength
+    return EnvMap.from_array(a.reshape(h, w, img.channels)[::-1])
+
+
+def environment_file(path):
+    """EnvMap of an environment image file: OpenEXR through its own reader, any other HDR image Blender
+    reads (Radiance .hdr, ...) through Blender's image loader."""
+    if not os.path.isfile(path):
+        raise EnvMapError(f"environment file {path!r} does not exist: check the path or re-link the image")
+    with open(path, "rb") as f:
+        if f.read(4) == EXR_MAGIC:
+            return EnvMap.from_file(path)
+    import bpy
+    try:
+        img = bpy.data.images.load(path, check_existing=False)
+    except RuntimeError as e:
+        raise EnvMapError(f"{path!r} is not an image Blender can read ({e}): use an EXR or HDR file") from None
+    try:
+        if not img.is_float:
+            raise EnvMapError(f"{path!r} holds 8-bit, display-referred colours, not linear radiance: use a "
+                              "float HDR image (EXR or HDR)")
+        return _image_environment(img)
+    finally:
+        bpy.data.images.remove(img)
 
 
 def environment_from_studio_light(name, rotation_z=0.0, strength=1.0):
@@ -344,7 +370,7 @@ def environment_from_studio_light(name, rotation_z=0.0, strength=1.0):
     if light is None:
         raise ValueError(f"no world studio light named {name!r}: pick one of Blender's studio lights")
     rotation = np.array(Euler((0.0, 0.0, float(rotation_z)), 'XYZ').to_matrix())
-    return EnvMap.from_file(light.path), rotation, float(strength)
+    return environment_file(light.path), rotation, float(strength)
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)):

@@ -16,7 +16,6 @@ import bpy
 import numpy as np
 
 from ..precompute import srbf
-from ..precompute.envmap import EnvMap
 from . import extract
 from .paths import user_cache
 from .renderer import HairRenderer
@@ -99,7 +98,7 @@ def lights_for(obj, scene):
     if cached is not None and cached[0] == key:
         return cached[1], cached[2]
     if look.environment == 'FILE':
-        env, rotation, strength = EnvMap.from_file(look.environment_file), np.eye(3), 1.0
+        env, rotation, strength = extract.environment_file(look.environment_file), np.eye(3), 1.0
     elif look.environment == 'STUDIO':
         env, rotation, strength = extract.environment_from_studio_light(look.studio_light, look.studio_rotation,
                                                                         look.studio_strength)

@@ -213,6 +213,30 @@ def test_environment_from_world_with_mapping_and_strength(clean_scene):
     np.testing.assert_allclose(env.radiance, reference.radiance, rtol=2e-3, atol=1e-3)   # bpy vs OpenEXR reader
 
 
+def test_an_hdr_environment_file_loads_through_blender(clean_scene, tmp_path):
+    """A Radiance .hdr map (Blender reads it; the OpenEXR reader does not) loads through Blender's image
+    loader and matches the EXR it was saved from (RGBE keeps 8 bits of mantissa per texel's brightest
+    channel); an 8-bit PNG is refused as display-referred."""
+    import support
+    from hair_lookdev.precompute import envmap
+    hdr, png = str(tmp_path / "city.hdr"), str(tmp_path / "city.png")
+    clean_scene.render.image_settings.file_format = 'HDR'
+    bpy.data.images.load(support.hdri_path("city")).save_render(hdr, scene=clean_scene)
+    byte = bpy.data.images.new("Byte", 64, 32)
+    byte.filepath_raw, byte.file_format = png, 'PNG'
+    byte.save()
+    with open(hdr, "rb") as f:
+        assert f.read(10) == b"#?RADIANCE"
+    env = extract.environment_file(hdr)
+    reference = envmap.EnvMap.from_file(support.hdri_path("city")).radiance
+    shared = 1e-2 * reference.max(axis=-1, keepdims=True) + 1e-3     # RGBE: one exponent for the three channels
+    assert np.all(np.abs(env.radiance - reference) <= shared)
+    with pytest.raises(envmap.EnvMapError, match="8-bit"):
+        extract.environment_file(png)
+    with pytest.raises(envmap.EnvMapError, match="does not exist"):
+        extract.environment_file(str(tmp_path / "missing.hdr"))
+
+
 def test_world_without_an_environment_texture_is_a_clear_error(clean_scene):
     world = bpy.data.worlds.new("Plain")
     world.use_nodes = True
