@@ -185,7 +185,7 @@ class HairLookSettings(bpy.types.PropertyGroup):
         name="Environment", default='WORLD', update=_redraw,
         items=(('WORLD', "Scene World", "The world's Environment Texture (with Mapping and Strength)"),
                ('STUDIO', "Studio Light", "One of Blender's world studio lights (its HDRIs), rotated about Z"),
-               ('FILE', "File", "An equirectangular EXR file")))
+               ('FILE', "File", "An equirectangular EXR or HDR file")))
     studio_light: bpy.props.EnumProperty(name="Studio Light", items=_studio_items, update=_redraw,
                                          description="World studio light used when Environment is Studio Light")
     studio_rotation: bpy.props.FloatProperty(name="Rotation", default=0.0, subtype='ANGLE', update=_redraw,
@@ -193,7 +193,7 @@ class HairLookSettings(bpy.types.PropertyGroup):
     studio_strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=10.0,
                                              update=_redraw, description="Scale of the studio light")
     environment_file: bpy.props.StringProperty(name="HDRI", subtype='FILE_PATH', update=_redraw,
-                                               description="EXR file used when Environment is File")
+                                               description="EXR or HDR file used when Environment is File")
 
     attribute_maps: bpy.props.CollectionProperty(type=HairLookAttributeMap, name="Attribute Mappings")
 
