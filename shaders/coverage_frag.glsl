@@ -6,7 +6,7 @@
  * (u_pixel.y = k). */
 /* the share of the pixel's box a strand covers, across it: the overlap of [-1/2, 1/2] with the strand's
  * band [d - r, d + r] (d its centre line's distance from the pixel centre, r its radius, in pixels), so
- * edges are antialiased and a thin strand covers 2 r per pixel of length as before (docs/shadows.md) */
+ * edges are antialiased and a thin strand covers 2 r per pixel of length (docs/shadows.md) */
 float strand_coverage(vec2 footprint)
 {
   float d = footprint.x;
