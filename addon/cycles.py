@@ -147,6 +147,18 @@ def patch_scene(prm, elevation_deg, size, roll_deg=0.0):
     return scene, hair, cam, np.zeros((0, 3, 3))
 
 
+def head_scene(hdri_path, n_strands, prm, size, rotation_z_deg=0.0, strength=1.0, **groom_args):
+    """The demo scene (demo.build_scene: head, groom, the HDRI turned about z, camera) as a reference:
+    the look ``prm`` as the groom's Principled Hair material, the head black (it only occludes), size x
+    size.  -> (scene, hair, camera, head triangles)."""
+    from . import demo
+    scene, hair, cam, tris = demo.build_scene(hdri_path, n_strands, rotation_z_deg, strength, **groom_args)
+    hair.data.materials.append(hair_material("Reference", prm))
+    bpy.data.objects["Head"].data.materials.append(black_material())
+    scene.render.resolution_x = scene.render.resolution_y = size
+    return scene, hair, cam, tris
+
+
 def black_material(name="Black"):
     """A material that reflects nothing (a head that only occludes, in reference scenes)."""
     mat = bpy.data.materials.new(name)

@@ -280,7 +280,7 @@ class OpacityMaps:
 
     def pixel_lookup(self, j, points, into, depths, maps=None):
         """(V_j of hair and meshes, n_j, V_j of the hair, V_j of the meshes) averaged over a pixel's visible
-        strands, at ``depths`` (..., 3) behind ``points`` along the unit view rays ``into`` (numpy twin of
+        strands, at ``depths`` (..., K) behind ``points`` along the unit view rays ``into`` (numpy twin of
         pixel_visibility in shaders/opacity.glsl)."""
         maps = self.read() if maps is None else maps
         pts = np.asarray(points, np.float64)[..., None, :] + np.asarray(into, np.float64)[..., None, :] * \

@@ -213,8 +213,7 @@ class HairRenderer:
                                                           ("u_r", "u_tt", "u_trt", "u_ms"), ("u_lobes",),
                                                           ("o_color",))
         self._occluders = None
-        self._occluder_digest = None    # content of the occluder triangles, and a version the maps follow
-        self._occluder_version = 0
+        self._occluder_digest = None    # content hash of the occluder triangles (the maps follow it)
         self._resting_shader = gpu.shader.from_builtin('UNIFORM_COLOR')
         self._opacity_passes = OpacityPasses(self._compile, MAX_LIGHTS)
         self._variants = {}             # the default look's two passes, compiled now so GLSL errors show at once
@@ -419,7 +418,7 @@ class HairRenderer:
             return None
         lights = self._lighting[1]
         state = (self._versions[key], np.asarray(lights.axes, np.float32).tobytes(),
-                 np.asarray(lights.lam, np.float32).tobytes(), self.shadow_settings, self._occluder_version)
+                 np.asarray(lights.lam, np.float32).tobytes(), self.shadow_settings, self._occluder_digest)
         maps = self._maps.get(key)
         if maps is None:
             maps = self._maps[key] = OpacityMaps(self._opacity_passes)
@@ -440,7 +439,6 @@ class HairRenderer:
         if digest == self._occluder_digest:
             return
         self._occluder_digest = digest
-        self._occluder_version += 1
         self._occluders = None if len(tri) == 0 else batch_for_shader(self._occluder_shader, 'TRIS',
                                                                      {"a_pos": tri})
 

@@ -3,7 +3,7 @@ Principled Hair (Chiang, absorption matched) on the same scene, so a difference 
 
 Stages: the BSDF alone (white furnace on a flat patch of separated strands, per hair colour and view
 elevation), coverage (alpha of that patch), unshadowed single scattering (head grooms; Cycles: hair
-and head invisible to shadow rays, direct light only), visibility (shadowed / unshadowed single scattering),
+and head visible to camera rays only, direct light), visibility (shadowed / unshadowed single scattering),
 everything (Cycles 64 bounces against single + shadows + multiple scattering), and the MS gain (full /
 shadowed single) per channel.  Figures: mean colour ratio ours / Cycles per channel over the hair
 pixels, and the 4x4-block relative RMSE, each beside Cycles' own two-seed noise floor (seed 1 against
@@ -28,6 +28,7 @@ from hair_lookdev.precompute import image_compare as compare, images, srbf  # no
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
 
 CACHE = os.path.join(common.ROOT, "bench", "cache")
+CACHE_VERSION = 1               # bump when the Cycles setup of a stage changes (cycles.render_stage)
 LOOKS = {"blond": (0.12, 0.2, 0.4), "brown": (0.6, 1.1, 2.0), "dark": (2.5, 3.4, 4.6)}
 # (case, head_groom arguments, HDRI, world rotation about z in degrees, strength, look)
 HEAD_CASES = (
@@ -39,21 +40,10 @@ FURNACE = (("blond", 0.0), ("blond", 35.0), ("dark", 0.0), ("dark", 35.0))
 N_LIGHTS = 40
 
 
-def head_scene(bpy, groom_args, hdri, rotation_deg, strength, prm, size):
-    """Head (black, so it only occludes) + groom + rotated HDRI world + the demo camera, size x size."""
-    path = demo.bundled_hdri(hdri)
-    scene, hair, cam, tris = demo.build_scene(path, rotation_z_deg=rotation_deg, strength=strength,
-                                              **groom_args)
-    hair.data.materials.append(cycles.hair_material("Reference", prm))
-    bpy.data.objects["Head"].data.materials.append(cycles.black_material())
-    scene.render.resolution_x = scene.render.resolution_y = size
-    return scene, hair, cam, tris
-
-
 def cycles_render(scene, key, stage, seed, samples):
     """Cycles' image of a stage, cached under bench/cache/ by its settings."""
     os.makedirs(CACHE, exist_ok=True)
-    tag = hashlib.sha1(json.dumps([key, stage, seed, samples, 4 if stage == "unshadowed" else 3]).encode())
+    tag = hashlib.sha1(json.dumps([key, stage, seed, samples, CACHE_VERSION]).encode())
     path = os.path.join(CACHE, f"{tag.hexdigest()[:16]}.exr")
     if os.path.isfile(path):
         return cycles.read_render(path)
@@ -77,7 +67,6 @@ def main():
     ap.add_argument("--samples", type=int, default=512)
     ap.add_argument("--size", type=int, default=128)
     args = ap.parse_args()
-    import bpy
     ensure_gpu_context()
     samples, size = (64, 64) if args.quick else (args.samples, args.size)
     rows, panels = [], {}
@@ -107,7 +96,8 @@ def main():
     for case, groom_args, hdri, rot, strength, look in HEAD_CASES:
         prm = HairParams(sigma_a=LOOKS[look])
         groom_args = dict(groom_args, n_strands=groom_args["n_strands"] // (4 if args.quick else 1))
-        scene, hair, cam, tris = head_scene(bpy, groom_args, hdri, rot, strength, prm, size)
+        scene, hair, cam, tris = cycles.head_scene(demo.bundled_hdri(hdri), prm=prm, size=size, rotation_z_deg=rot,
+                                                   strength=strength, **groom_args)
         key = [case, groom_args, hdri, rot, strength, look, size]
         ref = {st: [cycles_render(scene, key, st, s, samples) for s in (0, 1)] for st in cycles.STAGES}
         env, rotation, strength_ = extract.environment_from_world(scene.world)

@@ -9,7 +9,6 @@ noise cannot fail the test and a model or visibility error of more than the targ
 - shadowed single scattering: mean colour and 4x4-block relative RMSE;
 - the multiple-scattering gain (64 bounces / direct light) per channel.
 """
-import bpy
 import numpy as np
 import pytest
 
@@ -26,11 +25,8 @@ BROWN = HairParams(sigma_a=(0.6, 1.1, 2.0))
 def parity(gpu_context, tabs, tmp_path_factory):
     """{stage: (Cycles seed 0, Cycles seed 1, ours)} and the hair mask."""
     tmp = tmp_path_factory.mktemp("parity")
-    path = demo.bundled_hdri("forest")
-    scene, hair, cam, tris = demo.build_scene(path, STRANDS, 40.0, 1.0, points=16, seed=5)
-    hair.data.materials.append(cycles.hair_material("Reference", BROWN))
-    bpy.data.objects["Head"].data.materials.append(cycles.black_material())
-    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene, hair, cam, tris = cycles.head_scene(demo.bundled_hdri("forest"), STRANDS, BROWN, SIZE, 40.0, 1.0,
+                                               points=16, seed=5)
     ref = {st: [cycles.render_stage(scene, str(tmp / f"{st}{seed}.exr"), st, SAMPLES, seed) for seed in (0, 1)]
            for st in cycles.STAGES}
     env, rotation, strength = extract.environment_from_world(scene.world)
