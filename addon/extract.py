@@ -295,49 +295,82 @@ def view_from_matrices(view, proj, height):
 # ---------------------------------------------------------------- world environment
 
 def _upstream(socket):
+    """(node, output socket) linked into ``socket`` through an unmuted link, or (None, None)."""
     links = [lk for lk in socket.links if not lk.is_muted]
-    return links[0].from_node if links else None
+    return (links[0].from_node, links[0].from_socket) if links else (None, None)
 
 
 def environment_from_world(world):
-    """(EnvMap, rotation R (3, 3) with d_img = R d_world, strength) from the world's node tree.
+    """(EnvMap, rotation R (3, 3) with d_img = R d_world, strength) of the light of the world's node tree.
 
-    Walks from the active World Output through Background to the first Environment Texture, recording
-    the Background strength on the way and the rotation of a Mapping node on its Vector input (§5.1).
+    A World Output fed by a Background whose colour is one equirectangular Environment Texture of a float
+    image (optionally turned by a Mapping node on Generated coordinates) is read directly: its pixels, the
+    Mapping's rotation and the Background's strength.  Every other tree is baked by Cycles into a map
+    (``world_bake``, docs/lighting.md).
     """
     if world is None or world.node_tree is None:
-        raise ValueError("the scene has no world node tree: add a world with an Environment Texture")
-    outputs = [n for n in world.node_tree.nodes if n.bl_idname == 'ShaderNodeOutputWorld']
+        raise ValueError("the scene has no world node tree: add a world (World properties > Use Nodes)")
+    fast = _environment_texture(world.node_tree)
+    if fast is not None:
+        image, rotation, strength = fast
+        return _image_environment(image), rotation, strength
+    from . import world_bake
+    return EnvMap.from_array(world_bake.baked_radiance(world)), np.eye(3), 1.0
+
+
+def _environment_texture(tree):
+    """(image, rotation, strength) when the active World Output is one Background <- Environment
+    Texture [<- Mapping <- Generated] with nothing else in the way, else None."""
+    outputs = [n for n in tree.nodes if n.bl_idname == 'ShaderNodeOutputWorld' and not n.mute]
     out = next((n for n in outputs if n.is_active_output), outputs[0] if outputs else None)
     if out is None:
-        raise ValueError("the world has no World Output node")
-    strength, node = 1.0, _upstream(out.inputs["Surface"])
-    while node is not None and node.bl_idname != 'ShaderNodeTexEnvironment':
-        if node.bl_idname == 'ShaderNodeBackground':
-            strength *= float(node.inputs["Strength"].default_value)
-            node = _upstream(node.inputs["Color"])
-        else:
-            inputs = [i for i in node.inputs if i.is_linked]
-            node = _upstream(inputs[0]) if inputs else None
-    if node is None or node.image is None:
-        raise ValueError("no Environment Texture with an image feeds the world output: "
-                         "connect an HDRI through Background")
-    rotation = np.eye(3)
-    mapping = _upstream(node.inputs["Vector"])
-    if mapping is not None and mapping.bl_idname == 'ShaderNodeMapping':
-        from mathutils import Euler
-        rotation = np.array(Euler(mapping.inputs["Rotation"].default_value, 'XYZ').to_matrix())
-    return _image_environment(node.image), rotation, strength
+        raise ValueError("the world has no World Output node: add one and connect a Background to it")
+    background, _ = _upstream(out.inputs["Surface"])
+    if (background is None or background.bl_idname != 'ShaderNodeBackground' or background.mute
+            or background.inputs["Strength"].is_linked):
+        return None
+    tex, socket = _upstream(background.inputs["Color"])
+    if (tex is None or tex.bl_idname != 'ShaderNodeTexEnvironment' or tex.mute or socket.name != "Color"
+            or tex.projection != 'EQUIRECTANGULAR' or tex.image is None or not tex.image.is_float):
+        return None
+    rotation = _generated_rotation(tex.inputs["Vector"])
+    if rotation is None:
+        return None
+    return tex.image, rotation, float(background.inputs["Strength"].default_value)
 
 
-def _image_environment(img):
-    """EnvMap of a Blender image's pixels (rows top-down)."""
+def _generated_rotation(vector):
+    """The rotation R (d_img = R d_world) an Environment Texture's Vector input applies: identity
+    unlinked or from Generated, a point Mapping's rotation (no location, unit scale) on Generated; else
+    None (a bake follows what Blender does)."""
+    from mathutils import Euler
+    node, socket = _upstream(vector)
+    if node is None or (node.bl_idname == 'ShaderNodeTexCoord' and socket.name == "Generated"):
+        return np.eye(3)
+    if node.bl_idname != 'ShaderNodeMapping' or node.mute or node.vector_type != 'POINT':
+        return None
+    inputs = node.inputs
+    if (any(i.is_linked for i in inputs[1:]) or any(inputs["Location"].default_value)
+            or tuple(inputs["Scale"].default_value) != (1.0, 1.0, 1.0)):
+        return None
+    source, socket = _upstream(inputs["Vector"])
+    if source is None or source.bl_idname != 'ShaderNodeTexCoord' or socket.name != "Generated":
+        return None
+    return np.array(Euler(inputs["Rotation"].default_value, 'XYZ').to_matrix())
+
+
+def image_radiance(img):
+    """(H, W, channels) float32 pixels of a Blender image, rows top-down."""
     w, h = img.size
     if w == 0 or h == 0:
         raise ValueError(f"the environment image {img.name!r} has no pixels (missing file?)")
     a = np.empty(w * h * img.channels, np.float32)
     img.pixels.foreach_get(a)
-    return EnvMap.from_array(a.reshape(h, w, img.channels)[::-1])
+    return a.reshape(h, w, img.channels)[::-1]
+
+
+def _image_environment(img):
+    return EnvMap.from_array(image_radiance(img))
 
 
 def environment_file(path):

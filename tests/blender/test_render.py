@@ -237,10 +237,16 @@ def test_an_hdr_environment_file_loads_through_blender(clean_scene, tmp_path):
         extract.environment_file(str(tmp_path / "missing.hdr"))
 
 
-def test_world_without_an_environment_texture_is_a_clear_error(clean_scene):
-    world = bpy.data.worlds.new("Plain")
+def test_a_world_without_light_is_a_clear_error(clean_scene):
+    """No World Output, or a black Background: errors that say what to connect (the bake is not a
+    silent black frame)."""
+    world = bpy.data.worlds.new("Dark")
     world.use_nodes = True
-    with pytest.raises(ValueError, match="Environment Texture"):
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="black"):
+        extract.environment_from_world(world)
+    world.node_tree.nodes.remove(world.node_tree.nodes["World Output"])
+    with pytest.raises(ValueError, match="no World Output"):
         extract.environment_from_world(world)
 
 
