@@ -273,3 +273,38 @@ def test_the_world_fingerprint_follows_the_light_not_the_layout(clean_scene):
     sky.sun_elevation = 0.5
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 3.0
     assert world_bake.world_fingerprint(world) != first
+
+
+def hostile_maps():
+    """The maps that crashed or blacked out the fit: one hot texel at 1e7-1e30 on black, a dim map with
+    99.99 % of its power in one texel, a half-float sun stored as +Inf, a NaN texel."""
+    maps = {}
+    for exponent in (7, 10, 30):
+        z = np.zeros((64, 128, 3), np.float32)
+        z[20, 50] = 10.0 ** exponent
+        maps[f"one texel 1e{exponent}"] = z
+    dim = np.full((64, 128, 3), 1e-3, np.float32)
+    dim[30, 100] = 1e5                              # 99.99 % of the map's power (asserted below)
+    maps["99.99 % in a texel"] = dim
+    sun = np.full((64, 128, 3), 0.5, np.float32)
+    sun[10, 10] = np.inf
+    maps["+Inf sun"] = sun
+    nan = np.full((64, 128, 3), 0.5, np.float32)
+    nan[5, 7] = np.nan
+    maps["NaN texel"] = nan
+    return maps
+
+
+@pytest.mark.parametrize("name", list(hostile_maps()))
+def test_hostile_maps_fit_and_render_a_finite_frame(clean_scene, tabs, name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", envmap.EnvMapWarning)
+        env = envmap.EnvMap.from_array(hostile_maps()[name])
+    if name == "99.99 % in a texel":
+        assert env.solid_angles[30, 100] * 1e5 > 0.9999 * env.power()[0]
+    for n in (2, 8):
+        lights, _ = srbf.fit_srbf_to_error(env, 0.0, n)
+        assert np.all(np.isfinite(lights.amp)) and np.all(np.isfinite(lights.axes))
+        np.testing.assert_allclose(lights.power(), env.power(), rtol=1e-3)
+        image = render_frame(tabs, lights)
+        assert np.all(np.isfinite(image)) and image[..., :3].max() > 0.0
