@@ -142,8 +142,8 @@ class FakeLayout:
         self.log.append(("label", text))
 
 
-def draw_panel(obj):
-    """What the look-dev panel draws (header and body) for ``obj``, as FakeLayout's log."""
+def draw_panel(obj, panels=ui.CLASSES):
+    """What the look-dev panel and its sub-panels draw (headers and bodies) for ``obj``, as FakeLayout's log."""
     log = []
 
     class Panel:
@@ -151,23 +151,26 @@ def draw_panel(obj):
 
     class Context:
         object = obj
-    ui.HAIRLOOK_PT_panel.draw_header(Panel(), Context())
-    ui.HAIRLOOK_PT_panel.draw(Panel(), Context())
+    for panel in panels:
+        for method in ("draw_header", "draw"):
+            if hasattr(panel, method):
+                getattr(panel, method)(Panel(), Context())
     return log
 
 
 @pytest.mark.parametrize("environment", ["WORLD", "STUDIO", "FILE"])
 def test_panel_draws_every_setting(registered, environment):
-    """Draw the panel into a recording layout: every property, menu and operator it names exists, and
-    the switches, densities and quality settings of this version are on it."""
+    """Draw the panel and its sub-panels into a recording layout: every property, menu and operator they
+    name exists, and every setting of the look is on them once (those of another environment excepted)."""
     obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
     obj.hair_look.environment = environment
     log = draw_panel(obj)
-    drawn = {name for kind, name in log if kind == "prop"}
-    for name in ("enabled", "use_single", "use_multiple", "use_shadows", "density_front", "density_back",
-                 "gain_MS", "ms_half_rate", "shadow_map_size", "light_cull", "melanin", "melanin_redness",
-                 "absorption", "n_lights", "fit_target", "solo"):
-        assert name in drawn, name
+    drawn = [name for kind, name in log if kind == "prop"]
+    assert len(drawn) == len(set(drawn)), sorted(drawn)
+    other = {"environment_file", "studio_light", "studio_rotation", "studio_strength"}
+    settings = {p.identifier for p in obj.hair_look.bl_rna.properties
+                if not p.is_hidden and p.type != 'COLLECTION' and p.identifier not in ("rna_type", "name")}
+    assert settings - other <= set(drawn), settings - other - set(drawn)
     assert ("environment_file" in drawn) == (environment == "FILE")
     assert ("studio_light" in drawn) == ("studio_rotation" in drawn) == (environment == "STUDIO")
 
