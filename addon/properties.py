@@ -51,13 +51,11 @@ def _from_melanin(self, context):
 
 
 def _toggle(self, context):
-    """Hide Blender's own drawing of the hair while the look is on (bounds keep it evaluated), restore it after."""
-    obj = self.id_data
-    if self.enabled and obj.display_type != 'BOUNDS':
-        self.previous_display = obj.display_type
-        obj.display_type = 'BOUNDS'
-    elif not self.enabled and obj.display_type == 'BOUNDS':
-        obj.display_type = self.previous_display or 'TEXTURED'
+    """Blender draws the hair until the overlay is ready to (viewport.py hides it then), and again when the
+    look is switched off."""
+    if not self.enabled:
+        from . import viewport
+        viewport.show_blender_hair(self.id_data)
     _redraw(self, context)
 
 
@@ -94,7 +92,8 @@ class HairLookAttributeMap(bpy.types.PropertyGroup):
 class HairLookSettings(bpy.types.PropertyGroup):
     enabled: bpy.props.BoolProperty(name="Hair Look", default=False, update=_toggle,
                                     description="Draw this hair with the real-time Marschner shader")
-    previous_display: bpy.props.StringProperty(options={'HIDDEN'}, default='TEXTURED')
+    previous_display: bpy.props.StringProperty(options={'HIDDEN'}, default='',
+                                               description="The display the overlay hid (empty: none)")
     shift_R: _angle("R Shift", _DEFAULT.alpha_R, (-10, -5), (-30, 30), "Longitudinal shift of the R lobe (degrees)")
     shift_TT: _angle("TT Shift", _DEFAULT.alpha_TT, (2, 6), (-30, 30), "Longitudinal shift of the TT lobe")
     shift_TRT: _angle("TRT Shift", _DEFAULT.alpha_TRT, (7, 15), (-45, 45), "Longitudinal shift of the TRT lobe")

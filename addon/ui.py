@@ -41,8 +41,11 @@ class HAIRLOOK_PT_panel(_Sidebar, bpy.types.Panel):
         self.layout.prop(context.object.hair_look, "enabled", text="")
 
     def draw(self, context):
-        if viewport.STATE.error is not None:
-            draw_error(self.layout, viewport.STATE.error)
+        error = viewport.STATE.errors.get(context.object.name)
+        if error is not None:
+            draw_error(self.layout, error)
+        if viewport.STATE.progress is not None:
+            self.layout.label(text=viewport.STATE.progress[0], icon='TIME')
         layout, look = settings_layout(self, context)
         row = layout.row(align=True)
         row.menu("HAIRLOOK_MT_presets", text="Presets")

@@ -1,5 +1,6 @@
 """The viewport overlay, called offscreen with given matrices over a GPUOffScreen.draw_view3d of the
-scene (the bpy module never runs draw handlers, PLATFORM.md §2.7)."""
+scene, and its preparation timer, called by the tests (the bpy module runs neither draw handlers nor
+timers)."""
 import bpy
 import gpu
 import numpy as np
@@ -43,6 +44,15 @@ def view3d_space():
     raise RuntimeError("no 3D viewport in the factory screens")
 
 
+def prepare():
+    """The preparation timer's calls until it stops; returns what each call returned."""
+    returned = []
+    while not returned or returned[-1] is not None:
+        assert len(returned) < 20, "the preparation does not end"
+        returned.append(viewport.prepare_step())
+    return returned
+
+
 def draw(scene, with_overlay, overlay=None):
     view = extract.look_at((0.0, -3.0, 0.0), (0.0, 0.0, 0.0))
     proj = extract.perspective(np.radians(25.0), 1.0, 0.5, 10.0)
@@ -55,17 +65,22 @@ def draw(scene, with_overlay, overlay=None):
         fb = gpu.state.active_framebuffer_get()
         if with_overlay:
             depth = viewport.scene_depth_texture(fb, SIZE, SIZE)
-            (overlay or viewport.draw_objects)(scene, bpy.context.evaluated_depsgraph_get(), view, proj, SIZE, SIZE,
-                                               depth)
+            (overlay or viewport.draw_objects)(scene, view, proj, SIZE, SIZE, depth)
         buf = fb.read_color(0, 0, SIZE, SIZE, 4, 0, 'FLOAT')
     buf.dimensions = SIZE * SIZE * 4
     off.free()
     return np.asarray(buf, np.float32).reshape(SIZE, SIZE, 4)[::-1].copy()
 
 
+def overlay_share(scene):
+    """The share of the pixels the overlay changes over Blender's drawing of the scene."""
+    return (np.abs(draw(scene, True)[..., :3] - draw(scene, False)[..., :3]).max(-1) > 1e-4).mean()
+
+
 def test_overlay_draws_hair_hidden_behind_a_mesh_in_front(lookdev_scene):
     scene, hair = lookdev_scene
     hair.hair_look.enabled = True
+    prepare()
     assert hair.display_type == 'BOUNDS'                # Blender's own hair drawing hidden
     plain = draw(scene, False)
     over = draw(scene, True)
@@ -81,6 +96,7 @@ def test_overlay_draws_hair_hidden_behind_a_mesh_in_front(lookdev_scene):
 def test_parameter_edit_redraw_does_not_rebuild_or_refit(lookdev_scene, monkeypatch):
     scene, hair = lookdev_scene
     hair.hair_look.enabled = True
+    prepare()
     draw(scene, True)
     renderer = viewport.STATE.renderer
     before = dict(vars(renderer.counters))
@@ -89,6 +105,7 @@ def test_parameter_edit_redraw_does_not_rebuild_or_refit(lookdev_scene, monkeypa
     monkeypatch.setattr(viewport.srbf, "fit_srbf_cached", lambda *a, **k: fits.append(1) or real_fit(*a, **k))
     hair.hair_look.absorption = (3.0, 2.0, 1.0)
     draw(scene, True)
+    prepare()                                            # checks the groom: the same
     draw(scene, True)                                    # nothing changed: no upload at all
     after = vars(renderer.counters)
     assert after["uniform_updates"] == before["uniform_updates"] + 1
@@ -96,7 +113,7 @@ def test_parameter_edit_redraw_does_not_rebuild_or_refit(lookdev_scene, monkeypa
         assert after[k] == before[k]
     assert not fits, "a parameter edit must not refit the environment"
     hair.location.x += 0.1                                # a transform rebuilds only this object's buffers
-    draw(scene, True)
+    prepare()
     assert vars(renderer.counters)["batch_builds"] == before["batch_builds"] + 1
 
 
@@ -112,6 +129,7 @@ def test_refit_operator_reports_the_fit(lookdev_scene):
 def test_switching_the_look_off_frees_the_objects_buffers(lookdev_scene):
     scene, hair = lookdev_scene
     hair.hair_look.enabled = True
+    prepare()
     draw(scene, True)
     assert hair.name in viewport.STATE.geometry and viewport.STATE.frame_seconds > 0
     hair.hair_look.enabled = False
@@ -139,33 +157,129 @@ def test_studio_light_environment_matches_the_same_hdri_as_world(lookdev_scene):
         extract.environment_from_studio_light("no-such-light.exr")
 
 
-def test_a_shader_that_fails_to_compile_hands_the_hair_back_to_blender(lookdev_scene, monkeypatch):
-    """A real GLSL compile failure: the draw returns, the panel shows Blender's log, the look switches off
-    (Blender's drawing restored) with no renderer left; with the shader fixed the look draws again."""
+def break_shading(monkeypatch):
+    """shade_frag.glsl calling an undefined function from now on (a real GLSL compile failure); returns
+    the real source reader."""
     from hair_lookdev.addon import renderer as renderer_mod
-    from test_addon import draw_panel
-    scene, hair = lookdev_scene
-    hair.display_type = 'WIRE'
-    hair.hair_look.enabled = True
-    assert hair.display_type == 'BOUNDS'
     real = renderer_mod.shader_source
     monkeypatch.setattr(renderer_mod, "shader_source",
                         lambda *names: real(*names) + ("\nvoid broken() { undefined_symbol_q(); }\n"
                                                        if "shade_frag.glsl" in names else ""))
-    viewport.STATE.__init__()
-    ok = []
-    draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
-    assert ok == [False] and "undefined_symbol_q" in viewport.STATE.error
-    assert viewport.STATE.renderer is None and viewport.STATE.geometry == {}
-    log = draw_panel(hair)
-    assert any("undefined_symbol_q" in text for kind, text in log if kind == "label")
+    return real
+
+
+def assert_handed_back(hair):
+    """The panel shows Blender's compiler log; once the fallback timer ran, the look is off with the
+    display the hair had."""
+    from test_addon import draw_panel
+    assert "undefined_symbol_q" in viewport.STATE.errors[hair.name]
+    assert viewport.STATE.renderer is None and viewport.STATE.prepared == {}
+    assert any("undefined_symbol_q" in text for kind, text in draw_panel(hair) if kind == "label")
     viewport.apply_fallback()                          # the timer's work (the bpy module runs no timers)
     assert not hair.hair_look.enabled and hair.display_type == 'WIRE'
+
+
+def test_a_shader_that_fails_to_compile_while_preparing_hands_the_hair_back(lookdev_scene, monkeypatch):
+    """The renderer's shaders compile in the preparation: a failure there stops it with the log on the
+    panel and the hair handed back; with the shader fixed the look draws again."""
+    from hair_lookdev.addon import renderer as renderer_mod
+    scene, hair = lookdev_scene
+    hair.display_type = 'WIRE'
+    real = break_shading(monkeypatch)
+    hair.hair_look.enabled = True
+    prepare()
+    assert_handed_back(hair)
     monkeypatch.setattr(renderer_mod, "shader_source", real)
     hair.hair_look.enabled = True
-    ok.clear()
+    prepare()
+    ok = []
     image = draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
-    assert ok == [True] and viewport.STATE.error is None and image[..., 3].max() > 0
+    assert ok == [True] and viewport.STATE.errors == {} and image[..., 3].max() > 0
+
+
+def test_a_shader_that_fails_to_compile_while_drawing_hands_the_hair_back(lookdev_scene, monkeypatch):
+    """A solo compiles its shading variant at the next draw: a failure there returns from the draw,
+    drops the renderer and hands the hair back with the log on the panel."""
+    scene, hair = lookdev_scene
+    hair.display_type = 'WIRE'
+    hair.hair_look.enabled = True
+    prepare()
+    break_shading(monkeypatch)
+    hair.hair_look.solo = 'TT'
+    ok = []
+    draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
+    assert ok == [False]
+    assert_handed_back(hair)
+
+
+def test_an_object_whose_preparation_fails_is_handed_back_alone(lookdev_scene):
+    """A missing environment file fails one object's preparation: that object gets the reason on its
+    panel and goes back to Blender's drawing; the other is prepared and drawn."""
+    from test_addon import draw_panel
+    scene, hair = lookdev_scene
+    bad = hair.copy()
+    scene.collection.objects.link(bad)
+    bad.hair_look.environment, bad.hair_look.environment_file = 'FILE', "/no/such/environment.exr"
+    hair.hair_look.enabled = bad.hair_look.enabled = True
+    prepare()
+    assert viewport.is_ready(hair, scene) and not viewport.is_drawable(bad)
+    assert "does not exist" in viewport.STATE.errors[bad.name] and hair.name not in viewport.STATE.errors
+    assert any("does not exist" in text for kind, text in draw_panel(bad) if kind == "label")
+    viewport.apply_fallback()
+    assert hair.hair_look.enabled and not bad.hair_look.enabled and bad.display_type == 'TEXTURED'
+    assert overlay_share(scene) > 0.05
+
+
+def test_a_draw_before_preparation_fits_nothing_and_leaves_the_hair_to_blender(lookdev_scene, monkeypatch):
+    """The first draw of a look makes no renderer (tables, shaders) and fits no light: it draws nothing
+    over Blender's own hair and schedules the preparation, which runs one task per timer call, each named
+    in the status bar and the panel before it runs; then the overlay draws the hair instead of Blender."""
+    from test_addon import draw_panel
+    scene, hair = lookdev_scene
+    fits = []
+    real_fit = viewport.srbf.fit_srbf_to_error
+    monkeypatch.setattr(viewport.srbf, "fit_srbf_to_error", lambda *a, **k: fits.append(1) or real_fit(*a, **k))
+    plain = draw(scene, False)
+    hair.hair_look.enabled = True
+    over = draw(scene, True)
+    assert fits == [] and viewport.STATE.renderer is None
+    np.testing.assert_array_equal(over, plain)
+    assert hair.display_type == 'TEXTURED' and bpy.app.timers.is_registered(viewport.prepare_step)
+    assert viewport.prepare_step() == 0.0             # announces the renderer, builds nothing yet
+    assert viewport.STATE.renderer is None and viewport.STATE.progress[1:] == (0, 2)
+    assert any("shaders" in text for kind, text in draw_panel(hair) if kind == "label")
+    assert viewport.prepare_step() == 0.0             # the renderer; announces the hair
+    assert viewport.STATE.renderer is not None and fits == [] and viewport.STATE.progress[1:] == (1, 2)
+    assert hair.name in viewport.STATE.progress[0]
+    assert viewport.prepare_step() is None            # the hair: strands, lights, shadow maps
+    assert len(fits) == 1 and viewport.STATE.progress is None and hair.display_type == 'BOUNDS'
+    assert overlay_share(scene) > 0.05
+
+
+def test_a_saved_file_and_a_disabled_extension_keep_the_hairs_display(lookdev_scene, tmp_path):
+    """While the overlay draws the hair its display is bounds, but a saved file keeps the display it had
+    (a file opened without the extension shows the hair), and so does disabling the extension; opened
+    with the extension, the look is prepared again."""
+    scene, hair = lookdev_scene
+    hair.display_type = 'WIRE'
+    hair.hair_look.enabled = True
+    prepare()
+    path = str(tmp_path / "look.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    assert hair.display_type == 'BOUNDS' and viewport.is_drawable(hair)
+    hair_lookdev.unregister()
+    try:
+        assert hair.display_type == 'WIRE'
+        bpy.ops.wm.open_mainfile(filepath=path)
+        hair = bpy.data.objects["Hair"]
+        assert hair.display_type == 'WIRE'
+    finally:
+        hair_lookdev.register()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    hair = bpy.data.objects["Hair"]
+    assert hair.hair_look.enabled and hair.display_type == 'WIRE'
+    prepare()
+    assert hair.display_type == 'BOUNDS'
 
 
 def test_painting_a_mapped_attribute_re_extracts_only_that_groom(lookdev_scene):
@@ -175,36 +289,39 @@ def test_painting_a_mapped_attribute_re_extracts_only_that_groom(lookdev_scene):
     att = hair.data.attributes.new("paint", 'FLOAT', 'CURVE')
     m = look.attribute_maps.add()
     m.attribute, m.target = "paint", 'MELANIN'
-    draw(scene, True)
+    prepare()
     builds = viewport.STATE.renderer.counters.batch_builds
-    draw(scene, True)
+    prepare()
     assert viewport.STATE.renderer.counters.batch_builds == builds
     att.data.foreach_set("value", np.linspace(0.0, 1.0, len(att.data)).astype(np.float32))
     hair.data.update_tag()
-    draw(scene, True)
+    prepare()
     assert viewport.STATE.renderer.counters.batch_builds == builds + 1
 
 
 def test_a_redraw_reads_strands_only_after_blender_updated_the_object(lookdev_scene, monkeypatch):
-    """A camera move or a plain redraw takes no fingerprint (no strand read); moving the object, a
-    frame change and an undo step each make the next draw check it again."""
+    """A draw never reads strands, and a preparation only after Blender updated the object: moving it or an
+    undo step make the next preparation check it again, a frame change checks it at once."""
     scene, hair = lookdev_scene
     hair.hair_look.enabled = True
-    draw(scene, True)
+    prepare()
     taken = []
     real = viewport._fingerprint
     monkeypatch.setattr(viewport, "_fingerprint", lambda *args: taken.append(1) or real(*args))
     draw(scene, True)
-    assert taken == []
+    assert prepare() == [None] and taken == []
     builds = viewport.STATE.renderer.counters.batch_builds
     hair.location.x += 0.01
     draw(scene, True)
+    assert taken == [] and viewport.STATE.renderer.counters.batch_builds == builds
+    prepare()
     assert len(taken) == 1 and viewport.STATE.renderer.counters.batch_builds == builds + 1
-    scene.frame_set(scene.frame_current + 1)
-    draw(scene, True)
+    scene.frame_set(scene.frame_current + 1)           # checked at once, before the frame is drawn
     assert len(taken) == 2 and viewport.STATE.renderer.counters.batch_builds == builds + 1   # same groom
-    viewport._on_frame_or_undo()                       # what Blender's undo_post handler calls
-    draw(scene, True)
+    prepare()
+    assert len(taken) == 2
+    viewport._on_undo()                                # what Blender's undo_post handler calls
+    prepare()
     assert len(taken) == 3
 
 
@@ -213,6 +330,7 @@ def test_the_panel_says_when_an_objects_multiple_scattering_is_skipped(lookdev_s
     scene, hair = lookdev_scene
     hair.hair_look.enabled = True
     hair.hair_look.density_front = hair.hair_look.density_back = 0.001
+    prepare()
     draw(scene, True)
     assert hair.name in viewport.STATE.renderer.ms_skipped
     assert any("multiple scattering skipped" in text for kind, text in draw_panel(hair) if kind == "label")
