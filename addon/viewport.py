@@ -96,14 +96,15 @@ def show_all_blender_hair(*_args):
 
 def _fingerprint(obj, depsgraph):
     """Positions, transform, the attribute mappings and the values of the attributes they read (painting
-    an attribute re-extracts)."""
+    an attribute re-extracts), the redness where a melanin mapping uses it (an absorption edit moves it)."""
     cv = obj.evaluated_get(depsgraph).data
     pos = np.empty(len(cv.points) * 3, np.float32)
     cv.position_data.foreach_get("vector", pos)
     h = hashlib.sha1(pos.tobytes())
     h.update(np.array(obj.matrix_world, np.float32).tobytes())
     mappings = extract.attribute_mappings(obj.hair_look)
-    h.update(repr((mappings, obj.hair_look.melanin_redness, sorted(a.name for a in cv.attributes))).encode())
+    redness = any(m.target == 'MELANIN' for m in mappings) and obj.hair_look.melanin_redness
+    h.update(repr((mappings, redness, sorted(a.name for a in cv.attributes))).encode())
     for m in mappings:
         found = extract.attribute_values(cv, m.attribute)
         if found is not None:
