@@ -1,5 +1,5 @@
-"""Cycles export and import (a Principled Hair BSDF material from the look settings, and back) and
-Cycles reference renders.
+"""Cycles export and import (a Principled Hair BSDF material of either model and any colour
+parametrisation from the look settings, and back) and Cycles reference renders.
 
 The mapping (``precompute/principled.py``, ALGORITHM.md §11) makes the viewport look and a Cycles
 render start from the same values; the models differ, so the match is approximate.
@@ -12,18 +12,13 @@ import bpy
 import numpy as np
 
 from ..precompute import principled
-from ..precompute.params import DEG
+from ..precompute.params import LOBES
+from .properties import ANGLES
 
 
-def _color_absorption(color, radial_roughness):
-    """§11 COLOR parametrisation: sigma = (ln C / f(beta_n))^2 per channel."""
-    x = radial_roughness
-    f = 5.969 - 0.215 * x + 2.532 * x ** 2 - 10.73 * x ** 3 + 5.574 * x ** 4 + 0.245 * x ** 5
-    return tuple((math.log(max(c, 1e-6)) / f) ** 2 for c in color[:3])
-
-
-def hair_material(name, prm):
-    """A new material with a Principled Hair BSDF (Chiang, absorption parametrisation) set from ``prm``."""
+def hair_material(name, prm, model='CHIANG', parametrization='ABSORPTION', gains=(1.0, 1.0, 1.0)):
+    """A new material with a Principled Hair BSDF of ``model`` and ``parametrization`` set from ``prm``
+    (Huang's lobe factors from ``gains``)."""
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     nodes = mat.node_tree.nodes
@@ -32,19 +27,24 @@ def hair_material(name, prm):
             nodes.remove(node)
     out = next(n for n in nodes if n.bl_idname == 'ShaderNodeOutputMaterial')
     hair = nodes.new('ShaderNodeBsdfHairPrincipled')
-    hair.model = 'CHIANG'
-    hair.parametrization = 'ABSORPTION'
-    for key, value in principled.to_principled(prm).items():
+    hair.model, hair.parametrization = model, parametrization
+    for key, value in principled.to_principled(prm, model, parametrization, gains).items():
         hair.inputs[key].default_value = value
     mat.node_tree.links.new(hair.outputs[0], out.inputs["Surface"])
     return mat
 
 
-def export_material(obj, look):
-    """A Principled Hair material from ``look``, appended to ``obj``'s materials."""
-    mat = hair_material(f"{obj.name} Hair Look", look.to_params())
+def export_material(obj, look, model='CHIANG', parametrization='ABSORPTION'):
+    """A Principled Hair material from ``look``, appended to ``obj``'s materials -> (material, what the
+    node cannot hold: 'name value (gets value)' for each look value an import of it would change)."""
+    prm, gains = look.to_params(), look.gains(solo=False)[:3]
+    mat = hair_material(f"{obj.name} Hair Look", prm, model, parametrization, gains)
     obj.data.materials.append(mat)
-    return mat
+    back, back_gains = principled.from_inputs(model, parametrization, node_inputs(_hair_node(mat)))
+    pairs = [*_compared(prm, back), *((f"gain_{t}", a, b) for t, a, b in zip(LOBES, gains, back_gains))]
+    props = look.bl_rna.properties
+    return mat, [f"{props[key].name} {_shown(key, a)} (gets {_shown(key, b)})" for key, a, b in pairs
+                 if not math.isclose(a, b, rel_tol=1e-3, abs_tol=1e-4)]
 
 
 def render_reference(scene, path, samples=128, bounces=64, seed=0, shape='THICK', box_filter=False):
@@ -181,25 +181,54 @@ def read_render(path):
     return px.reshape(h, w, 4)[::-1].copy()
 
 
-def import_material(mat, look) -> None:
-    """Set ``look`` from the first Principled Hair BSDF of ``mat``."""
+# (look property, HairParams field): what Import from Cycles sets besides the lobe gains
+IMPORTED = (("absorption", "sigma_a"), *((f"shift_{t}", f"alpha_{t}") for t in LOBES),
+            *((f"width_{t}", f"beta_{t}") for t in LOBES), ("ior", "eta"), ("eccentricity", "ecc"))
+
+
+def _compared(prm, back):
+    """(look property, ours, Cycles') per scalar of IMPORTED, the absorption per channel."""
+    for key, field in IMPORTED:
+        a, b = np.atleast_1d(getattr(prm, field)), np.atleast_1d(getattr(back, field))
+        yield from ((key, float(x), float(y)) for x, y in zip(a, b))
+
+
+def _shown(key, value):
+    return f"{math.degrees(value):.3g} deg" if key in ANGLES else f"{value:.4g}"
+
+
+def _hair_node(mat):
     if mat is None or mat.node_tree is None:
         raise ValueError("the object has no node material: add a Principled Hair BSDF material first")
     node = next((n for n in mat.node_tree.nodes if n.bl_idname == 'ShaderNodeBsdfHairPrincipled'), None)
     if node is None:
         raise ValueError(f"material {mat.name!r} has no Principled Hair BSDF node")
-    i = node.inputs
-    if node.parametrization == 'ABSORPTION':
-        sigma = tuple(i["Absorption Coefficient"].default_value)
-    elif node.parametrization == 'MELANIN':
-        sigma = principled.melanin_absorption(i["Melanin"].default_value, i["Melanin Redness"].default_value)
-    else:
-        sigma = _color_absorption(tuple(i["Color"].default_value), i["Radial Roughness"].default_value)
-    coat = i["Coat"].default_value if "Coat" in i else 0.0
-    prm = principled.from_principled(sigma, i["Roughness"].default_value, coat, i["Offset"].default_value,
-                                     i["IOR"].default_value)
-    look.absorption = np.minimum(np.asarray(prm.sigma_a), 1000.0).tolist()
-    for lobe in ("R", "TT", "TRT"):
-        setattr(look, "shift_" + lobe, getattr(prm, "alpha_" + lobe) / DEG)
-        setattr(look, "width_" + lobe, getattr(prm, "beta_" + lobe) / DEG)
-    look.ior = prm.eta
+    return node
+
+
+def node_inputs(node) -> dict:
+    """The unlinked values of the inputs the node's model and parametrisation use: {name: value}."""
+    return {s.name: (tuple(s.default_value) if hasattr(s.default_value, "__len__") else s.default_value)
+            for s in node.inputs if not s.is_unavailable and hasattr(s, "default_value")}
+
+
+def import_material(mat, look):
+    """Set ``look`` to what the first Principled Hair BSDF of ``mat`` renders (either model, any
+    parametrisation) -> ({look property: value set}, the inputs read that are linked: their unlinked
+    value was used)."""
+    node = _hair_node(mat)
+    prm, gains = principled.from_inputs(node.model, node.parametrization, node_inputs(node))
+    values = {key: getattr(prm, field) for key, field in IMPORTED}
+    values.update({f"gain_{t}": g for t, g in zip(LOBES, gains)})
+    for key, value in values.items():
+        setattr(look, key, value)
+    values.update(melanin=look.melanin, melanin_redness=look.melanin_redness)
+    read = principled.to_principled(prm, node.model, node.parametrization)
+    return values, [name for name in read if node.inputs[name].is_linked]
+
+
+def describe(look, values) -> str:
+    """Look values for a report line, by their names in the panel, angles in degrees."""
+    props = look.bl_rna.properties
+    return ", ".join(f"{props[key].name} " + " ".join(_shown(key, v) for v in np.atleast_1d(value))
+                     for key, value in values.items())

@@ -1,5 +1,6 @@
 """Operators of the look-dev panel."""
 import bpy
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from . import cycles, paths, presets, viewport
 
@@ -63,37 +64,48 @@ class HAIRLOOK_OT_export_cycles(_OnHairObject, bpy.types.Operator):
     bl_idname = "hair_look.export_cycles"
     bl_label = "Export to Cycles"
     bl_options = {'REGISTER', 'UNDO'}
+    model: bpy.props.EnumProperty(
+        name="Model", default='CHIANG',
+        items=(('CHIANG', "Chiang", "Near-field model; Coat carries the R lobe's narrower width"),
+               ('HUANG', "Huang", "Microfacet model; Aspect Ratio carries the eccentricity, the lobe factors "
+                                  "the R, TT and TRT gains (at most 1)")),
+        description="The Principled Hair BSDF's scattering model")
+    parametrization: bpy.props.EnumProperty(
+        name="Color", default='ABSORPTION',
+        items=(('ABSORPTION', "Absorption Coefficient", "The look's absorption as it is"),
+               ('MELANIN', "Melanin Concentration", "Melanin and redness nearest the absorption, a Tint for "
+                                                    "the rest (exact)"),
+               ('COLOR', "Direct Coloring", "The colour Cycles turns into the look's absorption (exact)")),
+        description="How the node sets the hair colour")
 
     def run(self, context, obj):
-        mat = cycles.export_material(obj, obj.hair_look)
-        self.report({'INFO'}, f"material {mat.name!r} added")
+        mat, lost = cycles.export_material(obj, obj.hair_look, self.model, self.parametrization)
+        self.report({'INFO'}, f"material {mat.name!r} added ({self.model.title()}, {self.parametrization.lower()})")
+        if lost:
+            self.report({'WARNING'}, f"Cycles' {self.model.title()} model cannot hold: {'; '.join(lost)}")
 
 
 class HAIRLOOK_OT_import_cycles(_OnHairObject, bpy.types.Operator):
-    """Read the object's Principled Hair BSDF material into the look settings"""
+    """Read the object's Principled Hair BSDF material (Chiang or Huang, any colour parametrisation) into
+    the look settings"""
     bl_idname = "hair_look.import_cycles"
     bl_label = "Import from Cycles"
     bl_options = {'REGISTER', 'UNDO'}
 
     def run(self, context, obj):
-        cycles.import_material(obj.active_material, obj.hair_look)
+        values, linked = cycles.import_material(obj.active_material, obj.hair_look)
+        self.report({'INFO'}, f"set from {obj.active_material.name!r}: {cycles.describe(obj.hair_look, values)}")
+        if linked:
+            self.report({'WARNING'}, f"linked inputs read at their unlinked value: {', '.join(linked)}")
 
 
-class _PresetFile(_OnHairObject):
-    """A JSON preset file, chosen in the file browser when invoked from the UI."""
-    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
-    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {'RUNNING_MODAL'}
-
-
-class HAIRLOOK_OT_preset_apply(_PresetFile, bpy.types.Operator):
+class HAIRLOOK_OT_preset_apply(_OnHairObject, ImportHelper, bpy.types.Operator):
     """Apply a look preset: a saved or bundled one by name, a JSON file, or one chosen in the file browser"""
     bl_idname = "hair_look.preset_apply"
     bl_label = "Apply Preset"
     bl_options = {'REGISTER', 'UNDO'}
+    filename_ext = ".json"
+    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
     name: bpy.props.StringProperty(name="Name", description="A saved or bundled preset's name")
 
     def invoke(self, context, event):
@@ -123,13 +135,22 @@ class HAIRLOOK_OT_preset_add(_OnHairObject, bpy.types.Operator):
             self.report({'INFO'}, f"preset {self.name!r} saved to {path}")
 
 
-class HAIRLOOK_OT_preset_export(_PresetFile, bpy.types.Operator):
+class HAIRLOOK_OT_preset_export(_OnHairObject, ExportHelper, bpy.types.Operator):
     """Save the look settings as a JSON preset file"""
     bl_idname = "hair_look.preset_export"
     bl_label = "Export Preset"
+    filename_ext = ".json"
+    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            self.filepath = presets.file_name(context.object.name[:presets.MAX_NAME]) + self.filename_ext
+        return super().invoke(context, event)
 
     def run(self, context, obj):
-        presets.save(obj.hair_look, self.filepath, obj.name)
+        path = bpy.path.ensure_ext(self.filepath, self.filename_ext)    # a script's path too
+        presets.save(obj.hair_look, path, obj.name)
+        self.report({'INFO'}, f"preset saved to {path}")
 
 
 class HAIRLOOK_MT_presets(bpy.types.Menu):
@@ -138,8 +159,8 @@ class HAIRLOOK_MT_presets(bpy.types.Menu):
     bl_label = "Look Presets"
 
     def draw(self, context):
-        json_only = {"filter_ext": lambda ext: ext == ".json",
-                     "display_name": lambda path: bpy.path.display_name(path, title_case=False)}
+        json_only = {"filter_ext": lambda ext: ext == ".json", "display_name": presets.display_name,
+                     "translate": False}
         self.path_menu([presets.LIBRARY], "hair_look.preset_apply", **json_only)
         self.layout.separator()
         self.path_menu([paths.user_presets()], "hair_look.preset_apply", add_operator="hair_look.preset_add",

@@ -2,18 +2,27 @@
 
 Per object rather than per material: a Curves object's hair material comes from its geometry nodes
 ("Hair Material" input), not from a slot the viewport overlay can rely on, and the overlay, its
-cached buffers and the SRBF fit follow the object.  Values are in artist units (degrees); the model
-gets radians through ``to_params``.
+cached buffers and the SRBF fit follow the object.  Angles are radians (subtype 'ANGLE', shown in the
+scene's rotation unit), as everywhere in Blender: drivers, keyframes and scripts see the model's values.
+
+Versioning: looks stored with ``data_version`` 1 (every look saved before the stamp existed) hold their
+angles in degrees; they are converted once, values and the F-curves animating them, when a file is
+opened, when objects are appended, and when the add-on is enabled with a file open (an update in place).
+Saving stamps every stored look with ``LOOK_VERSION``.
 """
 import math
 import warnings
 
 import bpy
+from bpy_extras import anim_utils
 
 from ..precompute import principled
 from ..precompute.params import DEG, LOBES, HairParams
 
 _DEFAULT = HairParams()
+_DEFAULT_MELANIN = principled.absorption_melanin(_DEFAULT.sigma_a)
+LOOK_VERSION = 2                # 1: angles in degrees; 2: radians
+ANGLES = (*(f"{kind}_{t}" for kind in ("shift", "width") for t in LOBES), "caustic_width")   # degrees in 1
 QUALITY_SEGMENTS = (("FULL", 8, " (the reference rule)"),           # (key, segment cap, measured cost note)
                     ("MEDIUM", 4, ": about 5 % less shading time; up to 7 % error under wide lights"),
                     ("DRAFT", 2, ": about 35 % less shading time; up to 18 % error (TRT) under wide lights"))
@@ -26,10 +35,17 @@ def _redraw(self, context):
                 area.tag_redraw()
 
 
-def _angle(name, default_rad, soft, hard, description):
-    return bpy.props.FloatProperty(name=name, default=default_rad / DEG, soft_min=soft[0], soft_max=soft[1],
-                                   min=hard[0], max=hard[1], precision=2, description=description,
-                                   update=_redraw)
+def _angle_set(self, context):
+    """An angle set through RNA (panel, script, preset, import) is radians: the look is of this version."""
+    self.data_version = LOOK_VERSION
+    _redraw(self, context)
+
+
+def _angle(name, default_rad, soft_deg, hard_deg, description):
+    return bpy.props.FloatProperty(name=name, default=default_rad, subtype='ANGLE', unit='ROTATION',
+                                   soft_min=math.radians(soft_deg[0]), soft_max=math.radians(soft_deg[1]),
+                                   min=math.radians(hard_deg[0]), max=math.radians(hard_deg[1]), precision=2,
+                                   description=description, update=_angle_set)
 
 
 _STUDIO_ITEMS = []          # Blender needs the dynamic enum's items kept alive by Python
@@ -45,17 +61,28 @@ def _studio_items(self, context):
 
 def _from_melanin(self, context):
     """Melanin and redness are an artist's way to pick the absorption (Cycles' melanin formula, §11): they
-    overwrite it; the absorption stays the one value the look, presets and Cycles export carry."""
-    self.absorption = principled.melanin_absorption(self.melanin, self.melanin_redness)
+    overwrite it; the absorption stays the one value the look, presets and Cycles export carry.  Written
+    as the stored value, so that ``_to_melanin`` does not move the sliders being dragged."""
+    self["absorption"] = principled.melanin_absorption(self.melanin, self.melanin_redness)
+    _redraw(self, context)
+
+
+def _to_melanin(self, context):
+    """An absorption set directly (preset, Import from Cycles, panel, script) moves the sliders to the
+    nearest melanin and redness (exact for a melanin absorption); stored values, so the absorption stays."""
+    self["melanin"], self["melanin_redness"] = principled.absorption_melanin(self.absorption,
+                                                                             self.melanin_redness)
     _redraw(self, context)
 
 
 def _toggle(self, context):
-    """Blender draws the hair until the overlay is ready to (viewport.py hides it then), and again when the
-    look is switched off."""
-    if not self.enabled:
-        from . import viewport
-        viewport.show_blender_hair(self.id_data)
+    """Hide Blender's own drawing of the hair while the look is on (bounds keep it evaluated), restore it after."""
+    obj = self.id_data
+    if self.enabled and obj.display_type != 'BOUNDS':
+        self.previous_display = obj.display_type
+        obj.display_type = 'BOUNDS'
+    elif not self.enabled and obj.display_type == 'BOUNDS':
+        obj.display_type = self.previous_display or 'TEXTURED'
     _redraw(self, context)
 
 
@@ -92,24 +119,29 @@ class HairLookAttributeMap(bpy.types.PropertyGroup):
 class HairLookSettings(bpy.types.PropertyGroup):
     enabled: bpy.props.BoolProperty(name="Hair Look", default=False, update=_toggle,
                                     description="Draw this hair with the real-time Marschner shader")
-    previous_display: bpy.props.StringProperty(options={'HIDDEN'}, default='',
-                                               description="The display the overlay hid (empty: none)")
-    shift_R: _angle("R Shift", _DEFAULT.alpha_R, (-10, -5), (-30, 30), "Longitudinal shift of the R lobe (degrees)")
+    previous_display: bpy.props.StringProperty(options={'HIDDEN'}, default='TEXTURED')
+    data_version: bpy.props.IntProperty(
+        name="Data Version", default=1, min=1, options={'HIDDEN'},
+        description="Layout of the stored look: 1 (no stamp; saved before version 2) angles in degrees, "
+                    "2 radians; converted on load")
+    shift_R: _angle("R Shift", _DEFAULT.alpha_R, (-10, -5), (-30, 30), "Longitudinal shift of the R lobe")
     shift_TT: _angle("TT Shift", _DEFAULT.alpha_TT, (2, 6), (-30, 30), "Longitudinal shift of the TT lobe")
     shift_TRT: _angle("TRT Shift", _DEFAULT.alpha_TRT, (7, 15), (-45, 45), "Longitudinal shift of the TRT lobe")
-    width_R: _angle("R Width", _DEFAULT.beta_R, (5, 10), (0.1, 60), "Longitudinal width of the R lobe (degrees)")
+    width_R: _angle("R Width", _DEFAULT.beta_R, (5, 10), (0.1, 60), "Longitudinal width of the R lobe")
     width_TT: _angle("TT Width", _DEFAULT.beta_TT, (2, 6), (0.1, 60), "Longitudinal width of the TT lobe")
     width_TRT: _angle("TRT Width", _DEFAULT.beta_TRT, (10, 20), (0.1, 60), "Longitudinal width of the TRT lobe")
     absorption: bpy.props.FloatVectorProperty(
         name="Absorption", size=3, default=_DEFAULT.sigma_a, min=0.0, max=1000.0, soft_max=10.0,
-        description="Absorption coefficient per unit fibre radius, RGB (Cycles' Absorption Coefficient)",
-        update=_redraw)
-    melanin: bpy.props.FloatProperty(name="Melanin", default=0.5, min=0.0, max=1.0, subtype='FACTOR',
-                                     update=_from_melanin,
+        description="Absorption coefficient per unit fibre radius, RGB (Cycles' Absorption Coefficient); "
+                    "sets Melanin and Redness to the nearest match",
+        update=_to_melanin)
+    melanin: bpy.props.FloatProperty(name="Melanin", default=_DEFAULT_MELANIN[0], min=0.0, max=1.0,
+                                     subtype='FACTOR', update=_from_melanin,
                                      description="Sets the absorption from a melanin amount (0 white, 0.25 blond, "
-                                                 "0.5 reddish to brown, 1 black), as Cycles' Principled Hair")
-    melanin_redness: bpy.props.FloatProperty(name="Redness", default=0.5, min=0.0, max=1.0, subtype='FACTOR',
-                                             update=_from_melanin,
+                                                 "0.5 reddish to brown, 1 black), as Cycles' Principled Hair; "
+                                                 "follows an absorption set directly (its nearest melanin)")
+    melanin_redness: bpy.props.FloatProperty(name="Redness", default=_DEFAULT_MELANIN[1], min=0.0, max=1.0,
+                                             subtype='FACTOR', update=_from_melanin,
                                              description="Share of pheomelanin (red) in the melanin")
     ior: bpy.props.FloatProperty(name="IOR", default=_DEFAULT.eta, min=1.01, max=3.0, soft_min=1.3, soft_max=1.8,
                                  description="Index of refraction of the fibre", update=_redraw)
@@ -118,7 +150,7 @@ class HairLookSettings(bpy.types.PropertyGroup):
                                           update=_redraw)
     glint: bpy.props.FloatProperty(name="Glint", default=_DEFAULT.k_G, min=0.0, max=10.0, soft_min=0.5, soft_max=5.0,
                                    description="Scale of the TRT glints", update=_redraw)
-    caustic_width: _angle("Caustic Width", _DEFAULT.w_c, (10, 25), (1, 45), "Width of the TRT caustic (degrees)")
+    caustic_width: _angle("Caustic Width", _DEFAULT.w_c, (10, 25), (1, 45), "Width of the TRT caustic")
     lobe_R: bpy.props.BoolProperty(name="R", default=True, update=_redraw, description="Primary reflection")
     lobe_TT: bpy.props.BoolProperty(name="TT", default=True, update=_redraw, description="Transmission")
     lobe_TRT: bpy.props.BoolProperty(name="TRT", default=True, update=_redraw, description="Internal reflection")
@@ -222,27 +254,117 @@ class HairLookSettings(bpy.types.PropertyGroup):
 
     def to_params(self) -> HairParams:
         """Model parameters in radians, clamped to the model's limits with a warning (old files, scripts)."""
-        values = dict(alpha_R=self.shift_R * DEG, alpha_TT=self.shift_TT * DEG, alpha_TRT=self.shift_TRT * DEG,
-                      beta_R=self.width_R * DEG, beta_TT=self.width_TT * DEG, beta_TRT=self.width_TRT * DEG,
-                      eta=self.ior, ecc=self.eccentricity, k_G=self.glint, w_c=self.caustic_width * DEG,
+        values = dict(alpha_R=self.shift_R, alpha_TT=self.shift_TT, alpha_TRT=self.shift_TRT,
+                      beta_R=self.width_R, beta_TT=self.width_TT, beta_TRT=self.width_TRT,
+                      eta=self.ior, ecc=self.eccentricity, k_G=self.glint, w_c=self.caustic_width,
                       d_f=self.density_front, d_b=self.density_back)
         for name, lo, hi in HairParams.LIMITS:
             if name in values:
                 v = values[name]
                 clamped = min(max(v if math.isfinite(v) else lo, lo), hi)
-                if clamped != v:
+                if not math.isclose(clamped, v, rel_tol=1e-6):      # beyond the float32 rounding of a limit
                     warnings.warn(f"hair look: {name}={v!r} clamped to {clamped:.4g}", RuntimeWarning, stacklevel=2)
                 values[name] = clamped
         sigma = tuple(min(max(float(s), 0.0), 1000.0) for s in self.absorption)
         return HairParams(sigma_a=sigma, **values).validate()
 
 
+def _action_fcurves(adt):
+    """The F-curves of the action assigned to ``adt`` (Blender 4.4+ through its slot; 4.2-4.3: all)."""
+    channelbag = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)
+    if channelbag is None:
+        return list(adt.action.fcurves)
+    bag = channelbag(adt)
+    return list(bag.fcurves) if bag is not None else []
+
+
+def _angle_fcurves(obj):
+    """The F-curves (keyframes of the assigned action, drivers) that animate the look's angles."""
+    adt = obj.animation_data
+    if adt is None:
+        return []
+    paths = {f"hair_look.{key}" for key in ANGLES}
+    curves = list(adt.drivers) + (_action_fcurves(adt) if adt.action is not None else [])
+    return [fc for fc in curves if fc.data_path in paths]
+
+
+def _fcurve_to_radians(fc):
+    """Keys alone are scaled; a curve with modifiers or without keys (a driver) gets its output scaled by a
+    Generator modifier (y = DEG x) added last, exact whatever the curve's shape."""
+    if len(fc.keyframe_points) and not len(fc.modifiers):
+        for k in fc.keyframe_points:
+            k.co.y, k.handle_left.y, k.handle_right.y = k.co.y * DEG, k.handle_left.y * DEG, k.handle_right.y * DEG
+        fc.update()
+        return
+    mod = fc.modifiers.new('GENERATOR')
+    mod.mode, mod.poly_order, mod.use_additive = 'POLYNOMIAL', 1, False
+    mod.coefficients = (0.0, DEG)
+
+
+def version_look(obj, done):
+    """Convert the look of ``obj`` stored by an older version (angles in degrees, their F-curves
+    included; ``done`` holds the F-curves already converted, shared actions), then stamp it."""
+    look = obj.hair_look
+    if obj.library is not None or look.data_version >= LOOK_VERSION or not look.keys():
+        return
+    for key in ANGLES:
+        if key in look:
+            look[key] = look[key] * DEG          # the stored value: no update, no clamp
+    for fc in _angle_fcurves(obj):
+        if fc.as_pointer() not in done:
+            done.add(fc.as_pointer())
+            _fcurve_to_radians(fc)
+    look.data_version = LOOK_VERSION
+
+
+def version_objects(objects):
+    done = set()
+    for obj in objects:
+        version_look(obj, done)
+
+
+@bpy.app.handlers.persistent
+def _version_loaded(*_):
+    """load_post: the opened file's looks."""
+    version_objects(bpy.data.objects)
+
+
+@bpy.app.handlers.persistent
+def _version_imported(context, *_):
+    """blend_import_post: the looks of objects appended from another file (linked ones are read-only)."""
+    version_objects(item.id for item in context.import_items
+                    if isinstance(item.id, bpy.types.Object) and item.append_action in {'MAKE_LOCAL', 'COPY_LOCAL'})
+
+
+@bpy.app.handlers.persistent
+def _stamp(*_):
+    """save_pre: every stored look is saved as this version (those only drivers or scripts wrote too)."""
+    for obj in bpy.data.objects:
+        if obj.library is None and obj.hair_look.keys():
+            obj.hair_look.data_version = LOOK_VERSION
+
+
+def _version_open_file():
+    """Once after the add-on is enabled (an update in place: the open file was loaded by the old version)."""
+    version_objects(bpy.data.objects)
+
+
+HANDLERS = ((bpy.app.handlers.load_post, _version_loaded), (bpy.app.handlers.blend_import_post, _version_imported),
+            (bpy.app.handlers.save_pre, _stamp))
 CLASSES = (HairLookAttributeMap, HairLookSettings)
 
 
 def register():
     bpy.types.Object.hair_look = bpy.props.PointerProperty(type=HairLookSettings)
+    for handlers, fn in HANDLERS:
+        handlers.append(fn)
+    bpy.app.timers.register(_version_open_file, first_interval=0.0)
 
 
 def unregister():
+    if bpy.app.timers.is_registered(_version_open_file):
+        bpy.app.timers.unregister(_version_open_file)
+    for handlers, fn in HANDLERS:
+        if fn in handlers:
+            handlers.remove(fn)
     del bpy.types.Object.hair_look

@@ -1,9 +1,11 @@
 """The extension's registration and settings (background bpy)."""
 import ast
+import math
 import os
 import warnings
 
 import bpy
+import numpy as np
 import pytest
 
 import hair_lookdev
@@ -62,7 +64,7 @@ def test_settings_default_to_the_model_defaults(registered):
 
 def test_out_of_range_values_are_clamped_with_a_warning(registered):
     obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
-    obj.hair_look.width_R = 8.0
+    obj.hair_look.width_R = math.radians(8.0)
     obj.hair_look["ior"] = 50.0                      # an old file or a script bypassing the UI limits
     obj.hair_look["width_TT"] = -5.0
     with warnings.catch_warnings(record=True) as caught:
@@ -71,6 +73,109 @@ def test_out_of_range_values_are_clamped_with_a_warning(registered):
     assert prm.eta == 3.0 and prm.beta_TT == pytest.approx(0.1 * DEG)
     assert prm.beta_R == pytest.approx(8.0 * DEG)
     assert sum("clamped" in str(w.message) for w in caught) == 2
+
+
+ANGLES = {"shift_R": "alpha_R", "shift_TT": "alpha_TT", "shift_TRT": "alpha_TRT", "width_R": "beta_R",
+          "width_TT": "beta_TT", "width_TRT": "beta_TRT", "caustic_width": "w_c"}
+DEGREES = {"shift_R": -9.0, "shift_TT": 4.5, "shift_TRT": 13.5, "width_R": 8.0, "width_TT": 4.0, "width_TRT": 16.0,
+           "caustic_width": 20.0}
+
+
+def test_angles_are_radians_for_scripts_drivers_and_keyframes(registered):
+    """Blender's convention: angle properties hold radians (shown in the scene's unit); what a script, a
+    driver or a keyframe writes is what the model gets."""
+    obj = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    bpy.context.scene.collection.objects.link(obj)
+    look = obj.hair_look
+    for key in ANGLES:
+        prop = look.bl_rna.properties[key]
+        assert (prop.subtype, prop.unit) == ('ANGLE', 'ROTATION'), key
+    look.shift_R = math.radians(-9.0)                               # a script
+    driver = look.driver_add("width_TRT").driver                    # a driver, in radians
+    driver.expression = "0.3"
+    look.caustic_width = math.radians(10.0)
+    look.keyframe_insert("caustic_width", frame=1)
+    look.caustic_width = math.radians(30.0)
+    look.keyframe_insert("caustic_width", frame=11)
+    bpy.context.scene.frame_set(6)                                  # halfway (Bezier, symmetric): 20 degrees
+    prm = look.to_params()
+    assert prm.alpha_R == pytest.approx(math.radians(-9.0), rel=1e-6)
+    assert prm.beta_TRT == pytest.approx(0.3, rel=1e-6)
+    assert prm.w_c == pytest.approx(math.radians(20.0), rel=1e-5)
+
+
+def _old_file(tmp_path):
+    """Save the file as the version before the stamp would have: handlers off, then re-register."""
+    hair_lookdev.unregister()
+    path = str(tmp_path / "old.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    hair_lookdev.register()
+    return path
+
+
+def _degrees_look(name):
+    """A look as version 1 stored it: raw degrees, animated width_R (keys in degrees), a driven TT shift."""
+    obj = bpy.data.objects.new(name, bpy.data.hair_curves.new(name))
+    bpy.context.scene.collection.objects.link(obj)
+    look = obj.hair_look
+    look.ior = 1.6
+    for key, deg in DEGREES.items():
+        look[key] = deg
+    for frame, deg in ((1, 6.0), (11, 10.0)):
+        look["width_R"] = deg
+        look.keyframe_insert("width_R", frame=frame)
+    look.driver_add("shift_TT").driver.expression = "4.5"
+    assert "data_version" not in look                     # raw writes only: no stamp, as version 1
+    return obj
+
+
+def _expected(frame_degrees_width_r):
+    """The look's model parameters as version 1 read them: degrees times pi / 180."""
+    degrees = {**DEGREES, "width_R": frame_degrees_width_r}
+    return HairParams(**{**vars(HairParams()), **{ANGLES[k]: math.radians(v) for k, v in degrees.items()},
+                         "eta": 1.6})
+
+
+def _params_at(obj, frame):
+    bpy.context.scene.frame_set(frame)
+    return obj.hair_look.to_params()
+
+
+def assert_same_params(prm, ref):
+    for field in (*ANGLES.values(), "eta"):
+        assert getattr(prm, field) == pytest.approx(getattr(ref, field), rel=1e-5), field
+
+
+def test_old_files_load_with_the_same_look(registered, tmp_path):
+    """A look saved with degrees (version 1: no stamp) renders the same after opening the file: its values,
+    keyframes and driver converted once; saving and opening again converts nothing; appending it from
+    the old file converts it too."""
+    _degrees_look("Old")
+    path = _old_file(tmp_path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects["Old"]
+    assert obj.hair_look.data_version == properties.LOOK_VERSION
+    assert_same_params(_params_at(obj, 1), _expected(6.0))
+    assert_same_params(_params_at(obj, 11), _expected(10.0))
+    again = str(tmp_path / "again.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=again)
+    bpy.ops.wm.open_mainfile(filepath=again)
+    assert_same_params(_params_at(bpy.data.objects["Old"], 11), _expected(10.0))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.append(directory=path + "/Object/", filename="Old")
+    assert_same_params(_params_at(bpy.data.objects["Old"], 1), _expected(6.0))
+
+
+def test_looks_written_without_rna_are_saved_as_radians(registered, tmp_path):
+    """A look this version stored without an RNA write (a script's raw value) is stamped on save, so
+    opening the file does not take its radians for degrees."""
+    obj = bpy.data.objects.new("New", bpy.data.hair_curves.new("New"))
+    bpy.context.scene.collection.objects.link(obj)
+    obj.hair_look["width_R"] = 0.2
+    path = str(tmp_path / "new.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert bpy.data.objects["New"].hair_look.to_params().beta_R == pytest.approx(0.2, rel=1e-6)
 
 
 def test_panel_polls_only_hair_objects(registered):
@@ -82,6 +187,26 @@ def test_panel_polls_only_hair_objects(registered):
     Ctx.object = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
     assert ui.HAIRLOOK_PT_panel.poll(Ctx())
     assert properties.HairLookSettings in properties.CLASSES
+
+
+def cycles_melanin(m, rho):
+    """Cycles' melanin absorption (svm_closure.h), written out here as the reference."""
+    q = -math.log(max(1.0 - m, 1e-4))
+    return [q * (1 - rho) * e + q * rho * p for e, p in zip((0.506, 0.841, 1.653), (0.343, 0.733, 1.924))]
+
+
+def test_melanin_and_redness_follow_the_absorption(registered):
+    """Sliders in step with the absorption: a fresh look's sliders give its absorption; an absorption set
+    directly (a script) moves them to its melanin and redness, and setting them again changes nothing."""
+    look = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair")).hair_look
+    np.testing.assert_allclose(cycles_melanin(look.melanin, look.melanin_redness), look.absorption, atol=2e-3)
+    look.absorption = cycles_melanin(0.62, 0.1)
+    assert (look.melanin, look.melanin_redness) == pytest.approx((0.62, 0.1), abs=1e-5)
+    before = tuple(look.absorption)
+    look.melanin_redness = look.melanin_redness
+    np.testing.assert_allclose(look.absorption, before, rtol=1e-5)
+    look.absorption = (0.0, 0.0, 0.0)
+    assert look.melanin == 0.0 and look.melanin_redness == pytest.approx(0.1, abs=1e-5)
 
 
 def test_melanin_sets_the_absorption(registered):
