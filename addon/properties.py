@@ -76,13 +76,11 @@ def _to_melanin(self, context):
 
 
 def _toggle(self, context):
-    """Hide Blender's own drawing of the hair while the look is on (bounds keep it evaluated), restore it after."""
-    obj = self.id_data
-    if self.enabled and obj.display_type != 'BOUNDS':
-        self.previous_display = obj.display_type
-        obj.display_type = 'BOUNDS'
-    elif not self.enabled and obj.display_type == 'BOUNDS':
-        obj.display_type = self.previous_display or 'TEXTURED'
+    """Blender draws the hair until the overlay is ready to (viewport.py hides it then), and again when the
+    look is switched off."""
+    if not self.enabled:
+        from . import viewport
+        viewport.show_blender_hair(self.id_data)
     _redraw(self, context)
 
 
@@ -119,7 +117,8 @@ class HairLookAttributeMap(bpy.types.PropertyGroup):
 class HairLookSettings(bpy.types.PropertyGroup):
     enabled: bpy.props.BoolProperty(name="Hair Look", default=False, update=_toggle,
                                     description="Draw this hair with the real-time Marschner shader")
-    previous_display: bpy.props.StringProperty(options={'HIDDEN'}, default='TEXTURED')
+    previous_display: bpy.props.StringProperty(options={'HIDDEN'}, default='',
+                                               description="The display the overlay hid (empty: none)")
     data_version: bpy.props.IntProperty(
         name="Data Version", default=1, min=1, options={'HIDDEN'},
         description="Layout of the stored look: 1 (no stamp; saved before version 2) angles in degrees, "
