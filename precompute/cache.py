@@ -8,7 +8,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import tempfile
+import secrets
 
 
 class CacheError(OSError):
@@ -44,15 +44,17 @@ def content_hash(*parts) -> str:
 def atomic_path(path: str, suffix: str = ""):
     """Yield a temporary path beside ``path``; rename it over ``path`` only if the block succeeds.
 
-    ``suffix`` keeps the extension writers look at (OpenEXR wants '.exr').
+    ``suffix`` keeps the extension writers look at (OpenEXR wants '.exr').  The file is made with mode
+    0666 less the umask, as ``open`` makes a new file (so a shared farm's group or others can read the
+    frames and caches, and writing over a file gives it the umask's mode, not 0600).
     """
     folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, f".tmp_{secrets.token_hex(8)}{suffix}")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=suffix, dir=folder)
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     except OSError as e:
         raise CacheError(f"cannot write into {folder!r}: {e.strerror}. "
                          "Choose a writable folder.") from e
-    os.close(fd)
     try:
         yield tmp
         os.replace(tmp, path)

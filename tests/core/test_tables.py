@@ -445,7 +445,7 @@ def test_unwritable_cache_still_yields_tables(tables, counting_bake, tmp_path, m
     def read_only(*args, **kwargs):
         raise PermissionError(13, "Read-only file system")
     with monkeypatch.context() as m:                              # root ignores chmod, so simulate
-        m.setattr(cache.tempfile, "mkstemp", read_only)
+        m.setattr(cache.os, "open", read_only)                     # atomic_path makes its file
         with pytest.warns(T.TableCacheWarning):
             got, info = T.load_or_bake(str(tmp_path))
     assert got.hash == tables.hash and not info["cache_hit"]
