@@ -30,10 +30,20 @@ def _parser(with_blend_file: bool):
     return p
 
 
+def _frames_attached(argv):
+    """argv with the value of --frames attached to it (--frames=-5--2): argparse takes a separate value
+    that starts with '-' for an option unless it reads as one negative number (Blender's negative frame
+    ranges, addon/batch.py frame_range)."""
+    out, args = [], iter(argv)
+    for arg in args:
+        out.append(f"{arg}={next(args, '')}" if arg == "--frames" else arg)
+    return out
+
+
 def main(argv=None, with_blend_file=True) -> int:
     """Entry point of ``python <repo>`` (with_blend_file) and of Blender's ``-c hair_lookdev``."""
     try:
-        args = _parser(with_blend_file).parse_args(argv)
+        args = _parser(with_blend_file).parse_args(_frames_attached(sys.argv[1:] if argv is None else argv))
     except SystemExit as e:                       # --help or a usage error: argparse printed it
         return int(e.code or 0)
     try:

@@ -12,6 +12,8 @@ import warnings as _warnings
 
 import numpy as np
 
+from .images import openexr
+
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 REC709_LUMA = np.array([0.2126, 0.7152, 0.0722])
 # Lossy (DWA) EXRs hold tiny negatives (PLATFORM §5.1, about -0.002 on the bundled maps): negatives no
@@ -40,7 +42,7 @@ def load_exr(path) -> np.ndarray:
         magic = f.read(4)
     if magic != EXR_MAGIC:
         raise EnvMapError(f"{path!r} is not an OpenEXR file (bad magic number): save the HDRI as .exr")
-    import OpenEXR
+    OpenEXR = openexr()
     try:
         channels = OpenEXR.File(path, separate_channels=True).parts[0].channels
         arrays = {name: ch.pixels for name, ch in channels.items()}

@@ -1,4 +1,10 @@
-"""Image output: linear float EXR and display-referred PNG (sRGB "Standard" view), written atomically."""
+"""Image files, written atomically: a frame's linear float EXR in the standard multi-layer form (and
+reading one back whole), and a PNG through the plain sRGB curve (the demo's figures; batch renders
+write their PNGs through Blender's colour management, addon/batch.py).
+
+The OpenEXR wheel is imported only when an EXR is read or written (``openexr``), so everything else
+works without it.
+"""
 from __future__ import annotations
 
 import struct
@@ -7,6 +13,28 @@ import zlib
 import numpy as np
 
 from .cache import atomic_path, write_bytes_atomic
+
+OPENEXR_PIN = "OpenEXR==3.5.3"
+
+
+class OpenEXRMissing(RuntimeError):
+    """The OpenEXR wheel is not installed: EXR files can be neither read nor written."""
+
+
+class ExrError(ValueError):
+    """An EXR file that cannot be read whole (missing, truncated, not an EXR)."""
+
+
+def openexr():
+    """The OpenEXR module, or OpenEXRMissing naming the wheel and how to install it."""
+    try:
+        import OpenEXR
+    except ImportError as e:
+        raise OpenEXRMissing(
+            f"reading or writing EXR files needs the OpenEXR Python wheel ({OPENEXR_PIN}), which is not "
+            f"installed: reinstall the extension from its platform zip (it bundles the wheel), or run "
+            f"'python -m pip install {OPENEXR_PIN}' with Blender's Python") from e
+    return OpenEXR
 
 
 def srgb_encode(linear):
@@ -39,14 +67,31 @@ def write_png(path, linear, exposure=0.0):
     write_bytes_atomic(path, png_bytes(np.round(out * 255.0).astype(np.uint8)))
 
 
-def write_exr(path, layers):
-    """Float32 EXR with one RGB(A) layer per entry of ``layers`` {name: (H, W, 3|4)}; '' is the main layer."""
-    import OpenEXR
-    channels = {}
-    for name, img in layers.items():
-        img = np.ascontiguousarray(img, dtype=np.float32)
-        key = "RGBA"[:img.shape[-1]] if name == "" else f"{name}.{'RGBA'[:img.shape[-1]]}"
-        channels[key] = img
+def write_exr(path, layers, attributes=None):
+    """Float32 EXR of ``layers`` {name: (H, W, 3|4)}, rows top-down, in the standard multi-layer form:
+    '' is the main layer, channels R, G, B, A (what viewers show and take alpha from); every other name
+    a layer of channels <name>.R, <name>.G, <name>.B, <name>.A.  ``attributes`` {name: str or (4, 4)
+    float32 matrix} go into the header (string and m44f attributes)."""
+    OpenEXR = openexr()
+    # the binding names the channels of an (H, W, C) array under 'RGBA' (or 'RGB') R, G, B, A, and
+    # under any other key X: X.R, X.G, X.B, X.A
+    channels = {name or "RGBA"[:np.shape(img)[-1]]: np.ascontiguousarray(img, dtype=np.float32)
+                for name, img in layers.items()}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for name, value in (attributes or {}).items():      # the binding reads a matrix's memory as C order
+        header[name] = value if isinstance(value, str) else np.ascontiguousarray(value, dtype=np.float32)
     with atomic_path(path, suffix=".exr") as tmp:
         OpenEXR.File(header, channels).write(tmp)
+
+
+def read_exr(path):
+    """{layer: (H, W, C) float32} of every pixel of an EXR written by write_exr ('' the main layer), or
+    ExrError if the file does not read back whole."""
+    OpenEXR = openexr()
+    try:
+        parts = OpenEXR.File(path).parts
+    except RuntimeError as e:
+        raise ExrError(f"cannot read {path}: {e}") from e
+    if not parts:                   # the binding drops a part whose pixels it could not read
+        raise ExrError(f"{path} is truncated or corrupt: its pixels do not read back")
+    return {"" if name in ("RGB", "RGBA") else name: ch.pixels for name, ch in parts[0].channels.items()}

@@ -19,10 +19,10 @@ import time
 import warnings
 
 import numpy as np
-import OpenEXR
 
 from . import cache as cache_mod
 from .gaussians import legendre_rule, width_from_energy, wrap
+from .images import openexr
 from .marschner import bravais, fresnel_ext, fresnel_int, phi_of_h
 
 TABLE_VERSION = 2
@@ -349,13 +349,14 @@ class Tables:
 
 def _header(tables):
     """EXR part header with the version, layout and content hash as string attributes."""
-    return {"compression": OpenEXR.NO_COMPRESSION, "hl_table_version": str(TABLE_VERSION),
+    return {"compression": openexr().NO_COMPRESSION, "hl_table_version": str(TABLE_VERSION),
             "hl_axes": _axes_json(), "hl_content_hash": tables.hash,
             "displayWindow": (np.array([0, 0], np.int32), np.array([255, 63], np.int32))}
 
 
 def save_exr(tables, path):
     """Write all textures into one multi-part EXR (one RGBA float part per texture), atomically."""
+    OpenEXR = openexr()
     parts = [OpenEXR.Part(_header(tables), {"RGBA": tables.textures[name]}, name=name) for name in LAYOUT]
     with cache_mod.atomic_path(path, suffix=".exr") as tmp:
         OpenEXR.File(parts).write(tmp)
@@ -364,7 +365,7 @@ def save_exr(tables, path):
 def load_exr(path):
     """Read a table file written by save_exr; TableError if it is stale, incomplete or corrupt."""
     try:
-        parts = {p.name(): p for p in OpenEXR.File(path).parts}
+        parts = {p.name(): p for p in openexr().File(path).parts}
     except RuntimeError as e:
         raise TableError(f"cannot read the table file {path!r}: {e}; delete it to rebake") from e
     first = parts.get(next(iter(LAYOUT)))
