@@ -592,7 +592,8 @@ class HairRenderer:
     def render(self, view_proj, eye, width, height, pixel_factor, key=None):
         """Render the groom ``key``: view_proj (4, 4) world -> clip, eye (4,) = (camera position, 1) or
         (direction towards the camera, 0) for orthographic views, pixel_factor = 1 / (P[1][1] H).
-        Returns {'R', 'TT', 'TRT', 'MS': (H, W, 4) premultiplied linear RGBA, rows top-down}."""
+        Returns {'R', 'TT', 'TRT', 'MS': (H, W, 4) premultiplied linear RGBA, rows top-down}, alpha the
+        hair's coverage: colour and alpha 0 where no hair is, the occluders being holdouts."""
         fb, _ = self.render_textures(view_proj, eye, width, height, pixel_factor, key)
         return self._read(fb, width, height)
 

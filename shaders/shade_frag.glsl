@@ -3,7 +3,7 @@
  * strands there.  SHADE_FLAGS (a compile-time constant, one shader variant per value) selects the
  * terms; with bit 64 the multiple scattering comes from the half-rate pass (ms_half_frag.glsl) through
  * a hair-aware bilinear upsampling.  A light chunk after the first (counts.y > 0) adds its colour
- * with alpha 0. */
+ * with alpha 0.  Meshes are holdouts: colour and alpha 0 where they hide the hair or stand alone. */
 
 /* the half-rate MS at full-rate pixel p: bilinear over the four nearest blocks that hold hair (alpha 1) */
 vec3 upsampled_ms(ivec2 p)
@@ -25,16 +25,13 @@ vec3 upsampled_ms(ivec2 p)
 void main()
 {
   ivec2 p = ivec2(gl_FragCoord.xy);
-  vec4 cover = texelFetch(gb_coverage, p, 0);   /* x: summed optical depth, y: 1 behind an occluder */
-  float first_chunk = (hair.counts.y == 0) ? 1.0 : 0.0;
   vec3 u, v, wo, pos;
   HairParams prm;
   if (!hair_pixel(p, u, v, wo, pos, prm)) {
-    vec4 background = vec4(0.0, 0.0, 0.0, cover.y * first_chunk);  /* occluders hold out */
-    o_r = background;
-    o_tt = background;
-    o_trt = background;
-    o_ms = background;
+    o_r = vec4(0.0);          /* no hair: transparent, and a mesh there is a holdout (colour and alpha 0) */
+    o_tt = vec4(0.0);
+    o_trt = vec4(0.0);
+    o_ms = vec4(0.0);
     return;
   }
   vec3 r, tt, trt, ms;
@@ -42,8 +39,9 @@ void main()
   if ((SHADE_FLAGS & 64) != 0) {
     ms = upsampled_ms(p);
   }
-  float hair_alpha = 1.0 - exp(-cover.x);
-  float alpha = (1.0 - exp(-cover.x) * (1.0 - cover.y)) * first_chunk;     /* hair over a black holdout */
+  /* the hair's own coverage: a mesh behind it is a holdout and adds no alpha, as in Blender */
+  float hair_alpha = 1.0 - exp(-texelFetch(gb_coverage, p, 0).x);
+  float alpha = hair_alpha * ((hair.counts.y == 0) ? 1.0 : 0.0);
   o_r = vec4(r * hair_alpha, alpha);
   o_tt = vec4(tt * hair_alpha, alpha);
   o_trt = vec4(trt * hair_alpha, alpha);

@@ -181,6 +181,29 @@ def test_png_goes_through_the_scene_colour_management(blend_file, tmp_path):
     assert hair.sum() > 20 and np.abs(ours[..., :3] - plain)[hair].mean() > 0.05
 
 
+def test_meshes_are_holdouts(blend_file, tmp_path):
+    """A plane in front of half the swatch and of empty space: colour and alpha 0 over the whole plane in
+    every layer (Blender's holdout), the hair beside it drawn."""
+    corners = ((0.0, -0.2, -0.12), (0.1, -0.2, -0.12), (0.1, -0.2, 0.12), (0.0, -0.2, 0.12))
+
+    def plane(scene):
+        mesh = bpy.data.meshes.new("Card")
+        mesh.from_pydata(corners, [], [(0, 1, 2, 3)])
+        scene.collection.objects.link(bpy.data.objects.new("Card", mesh))
+    blend = edited(blend_file, tmp_path / "card.blend", plane)
+    size = (64, 64)
+    out = tmp_path / "frames"
+    assert run(blend, "--frames", "1", "--resolution", "64x64", "--output", str(out), "--lights", "6") == 0
+    spec, pixels = read_oiio(out / "frame_0001.exr")
+    xy, _ = camera_pixels(bpy.context.scene, corners, size)
+    (x0, y0), (x1, y1) = np.ceil(xy.min(0)).astype(int) + 1, np.floor(xy.max(0)).astype(int) - 1
+    assert x1 - x0 > 8 and y1 - y0 > 20
+    for name in ("",) + AOVS:
+        covered = layer(spec, pixels, name)[y0:y1, x0:x1]
+        assert np.all(covered == 0.0), f"layer {name!r}: {np.abs(covered).max(axis=(0, 1))} under the mesh"
+    assert layer(spec, pixels, "")[:, :x0 - 2, 3].max() > 0.5, "the hair left of the mesh is drawn"
+
+
 @pytest.mark.parametrize("umask", [0o022, 0o002])
 def test_outputs_honour_the_umask(blend_file, tmp_path, umask):
     """Frames and PNGs get mode 0666 less the umask (readable on a shared farm), also when written over."""
