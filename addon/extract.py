@@ -12,12 +12,14 @@ import warnings
 
 import numpy as np
 
-from ..precompute import principled
+from ..precompute import curves, principled
 from ..precompute.envmap import EXR_MAGIC, EnvMap, EnvMapError
 from ..precompute.params import LOBES
 from .renderer import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_bytes
 
 DEFAULT_RADIUS = 0.00004            # metres: a human hair radius (40 micrometres) where none is given
+DEFAULT_RESOLUTION = 12             # Blender's points per curve segment where a Curves has no resolution
+MAX_RESOLUTION = 4                  # points per segment we draw at most (docs/hair_geometry.md: the least error)
 SIGMA_ATTRIBUTE = "sigma_a"          # per-point or per-curve RGB absorption override
 # Per-point or per-curve FLOAT modifiers: (target, built-in attribute name, the value that changes nothing).
 # Scales multiply the look's value (a lobe's shift and width: the common scale times the lobe's own); IOR and
@@ -172,9 +174,9 @@ def hair_geometry(positions, offsets, radius=None, sigma=None, matrix=None, modi
         pos = (pos @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
         rad = rad * np.float32(abs(np.linalg.det(m[:3, :3])) ** (1.0 / 3.0))
     tan = curve_tangents(pos.astype(np.float64), new_offsets) if len(pos) else np.zeros((0, 3), np.float32)
-    bad_radius = ~(np.isfinite(rad) & (rad > 0))
+    bad_radius = ~(np.isfinite(rad) & (rad >= 0))              # zero: a tapered tip, drawn as thin as it is
     if bad_radius.any():
-        warnings.warn(f"{int(bad_radius.sum())} of {len(rad)} points have a zero, negative or non-finite radius: "
+        warnings.warn(f"{int(bad_radius.sum())} of {len(rad)} points have a negative or non-finite radius: "
                       f"drawn with {DEFAULT_RADIUS * 1e6:.0f} micrometres (set the Curves' radius attribute)",
                       ExtractionWarning, stacklevel=2)
     rad = np.where(bad_radius, DEFAULT_RADIUS, rad).astype(np.float32)
@@ -193,23 +195,46 @@ def strand_columns(mods):
         shift, width, cols('IOR', 'ECCENTRICITY'), cols('GLINT', 'CAUSTIC_WIDTH', 'DENSITY_FRONT', 'DENSITY_BACK')))
 
 
-def hair_from_object(obj, depsgraph):
-    """World-space HairGeometry of a Curves object as evaluated (geometry-nodes hair included), with the
-    per-strand parameters its look's attribute mappings (or the built-in attribute names) give."""
+def hair_from_object(obj, depsgraph, max_resolution=MAX_RESOLUTION):
+    """World-space HairGeometry of a Curves object as evaluated (geometry-nodes hair included) and as
+    Blender draws its curves (Catmull-Rom and Bezier curves at their resolution, at most
+    ``max_resolution`` points per segment, None: Blender's; docs/hair_geometry.md), with the per-strand parameters its
+    look's attribute mappings (or the built-in attribute names) give."""
     cv = obj.evaluated_get(depsgraph).data
     n_points, n_curves = len(cv.points), len(cv.curves)
-    check_budget(obj.name, n_points, n_curves)
-    positions = _read(cv.position_data, "vector", n_points, 3)
     offsets = (_read(cv.curve_offset_data, "value", n_curves + 1, 1, np.int32) if n_curves
                else np.zeros(1, np.int32))                 # an empty Curves has no offset entries
-    radius = None
+    kinds = _curve_values(cv, "curve_type", n_curves, curves.CATMULL_ROM)
+    resolution = _curve_values(cv, "resolution", n_curves, DEFAULT_RESOLUTION)
+    if max_resolution is not None:
+        resolution = np.minimum(resolution, max_resolution)
+    evaluated = curves.evaluated_counts(offsets, kinds, resolution)
+    check_budget(obj.name, int(evaluated.sum()), n_curves)
+    positions = _read(cv.position_data, "vector", n_points, 3)
     r = cv.attributes.get("radius")
-    if r is not None and r.domain == 'POINT':
-        radius = _read(r.data, "value", n_points, 1)
+    radius = (_read(r.data, "value", n_points, 1) if r is not None and r.domain == 'POINT'
+              else np.full(n_points, DEFAULT_RADIUS, np.float32))
     look = getattr(obj, "hair_look", None)
     sigma, modifiers = strand_parameters(cv, np.diff(offsets), attribute_mappings(look),
                                          look.melanin_redness if look is not None else 0.5)
-    return hair_geometry(positions, offsets, radius, sigma, np.array(obj.matrix_world), modifiers)
+    handles = None
+    if np.any(kinds == curves.BEZIER):
+        handles = tuple(_read(cv.attributes[n].data, "vector", n_points, 3) for n in ("handle_left", "handle_right"))
+    columns = [positions, radius[:, None], *(c for c in (sigma, modifiers) if c is not None)]
+    offsets, (positions, radius, *rest) = curves.evaluate(offsets, kinds, resolution, columns, handles)
+    if not np.any(columns[1] < 0):
+        radius = np.maximum(radius, 0.0)       # a Catmull-Rom tip tapering to 0 may dip below it
+    sigma = rest.pop(0) if sigma is not None else None
+    modifiers = rest.pop(0) if modifiers is not None else None
+    return hair_geometry(positions, offsets, radius[:, 0], sigma, np.array(obj.matrix_world), modifiers)
+
+
+def _curve_values(cv, name, n_curves, default):
+    """An integer attribute per curve (curve_type, resolution) as int64, or ``default`` where absent."""
+    a = cv.attributes.get(name)
+    if a is None or a.domain != 'CURVE' or a.data_type not in ('INT8', 'INT'):
+        return np.full(n_curves, default, np.int64)
+    return _read(a.data, "value", n_curves, 1, np.int8 if a.data_type == 'INT8' else np.int32).astype(np.int64)
 
 
 def check_budget(name, n_points, n_curves, budget=None):
@@ -218,7 +243,7 @@ def check_budget(name, n_points, n_curves, budget=None):
     need = geometry_bytes(n_points, n_curves)
     if need > budget:
         raise GeometryTooLarge(
-            f"hair object {name!r} has {n_points:,} points in {n_curves:,} curves: its GPU buffers would take "
+            f"hair object {name!r} draws {n_points:,} points in {n_curves:,} curves: its GPU buffers would take "
             f"{need / 2 ** 30:.2f} GiB, over the {budget / 2 ** 30:.2f} GiB budget (about "
             f"{budget // geometry_bytes(1, 0):,} points). Show fewer strands or points in the viewport "
             "(e.g. the Curves' Density or a Resample Curves node) and render the full groom with Cycles")

@@ -340,7 +340,7 @@ def test_attribute_mappings_drive_strand_parameters(registered):
         warnings.simplefilter("always")
         geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
     assert any("no_such_attribute" in str(c.message) for c in caught)
-    first = np.asarray(offsets[:-1])
+    first = np.asarray(geom.offsets[:-1])                      # the evaluated curves' first points
     for strand, melanin in zip(first, (0.1, 0.5, 0.9, 0.9)):    # 0 -> 0.1, 5 -> 0.5, 10 and 20 (clamped) -> 0.9
         np.testing.assert_allclose(geom.sigma[strand, :3], principled.melanin_absorption(melanin, 0.2), rtol=1e-5)
     assert np.all(geom.sigma[:, 3] == 1.0)

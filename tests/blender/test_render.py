@@ -113,7 +113,7 @@ def test_non_finite_attribute_values_keep_the_looks_value(clean_scene, renderer)
     said = [str(w.message) for w in caught if issubclass(w.category, ExtractionWarning)]
     assert any("'width_scale'" in m and "24 of 32" in m for m in said), said
     assert any("'sigma_a'" in m and "16 of 32" in m for m in said), said
-    first = offsets[:-1]
+    first = geom.offsets[:-1]
     np.testing.assert_array_equal(geom.width[first, 0], (2.0, 1.0, 1.0, 1.0))   # NaN, +-inf: the scale 1
     np.testing.assert_array_equal(geom.sigma[first, 3], (1.0, 0.0, 1.0, 0.0))   # the look's absorption
     for t, image in images.items():
@@ -132,7 +132,7 @@ def test_geometry_nodes_hair_is_read_from_the_evaluated_object(clean_scene):
     ng.links.new(gin.outputs[0], move.inputs[0])
     ng.links.new(move.outputs[0], gout.inputs[0])
     obj.modifiers.new("Shift", 'NODES').node_group = ng
-    geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
+    geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get(), max_resolution=1)
     np.testing.assert_allclose(geom.positions[:, 2], pos[:, 2] + 1.0, atol=1e-6)
 
 
@@ -263,7 +263,8 @@ def test_an_attribute_of_the_wrong_type_is_ignored_with_a_warning(clean_scene):
 
 def test_ten_million_points_are_refused_before_anything_is_read(clean_scene):
     """The GPU-memory estimate (two ribbon vertices per point, six indices per segment) is checked before
-    the groom is read: 10M points is a clear refusal naming the size, the budget and the fix."""
+    the groom is read: 10M control points, 37M as drawn (4 a segment), is a clear refusal naming the
+    size, the budget and the fix."""
     from hair_lookdev.addon.renderer import GEOMETRY_BUDGET, GeometryTooLarge, geometry_bytes
     n_curves, points = 1_000_000, 10
     cv = bpy.data.hair_curves.new("Huge")
@@ -271,23 +272,26 @@ def test_ten_million_points_are_refused_before_anything_is_read(clean_scene):
     obj = bpy.data.objects.new("Huge", cv)
     clean_scene.collection.objects.link(obj)
     assert geometry_bytes(n_curves * points, n_curves) > GEOMETRY_BUDGET
-    with pytest.raises(GeometryTooLarge, match=r"10,000,000 points .* GiB budget .* fewer strands") as info:
+    with pytest.raises(GeometryTooLarge, match=r"draws 37,000,000 points .* GiB budget .* fewer strands") as info:
         extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
     print(info.value)
     small = groom.make_curves_object("Small", *vertical_strands([0.0], 0.01))
     assert extract.hair_from_object(small, bpy.context.evaluated_depsgraph_get()).n_curves == 1
 
 
-def test_zero_radius_is_drawn_at_hair_width_with_a_warning(clean_scene):
+def test_a_non_finite_radius_is_drawn_at_hair_width_with_a_warning_a_zero_one_as_it_is(clean_scene):
+    """Zero is a tapered tip (drawn as thin as it is, silently); NaN or negative is a broken attribute
+    (drawn at a hair's width, with a warning).  Control polylines, so points are control points."""
     pos, offsets, radius = vertical_strands([0.0, 0.2], 0.01)
     radius[:8] = 0.0
-    radius[9] = np.nan
+    radius[9], radius[12] = np.nan, -1.0
     obj = groom.make_curves_object("Bald", pos, offsets, radius)
-    with pytest.warns(ExtractionWarning, match="9 of 16 points have a zero, negative or non-finite radius"):
-        geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get())
-    bad = np.r_[0:8, 9]
+    with pytest.warns(ExtractionWarning, match="2 of 16 points have a negative or non-finite radius"):
+        geom = extract.hair_from_object(obj, bpy.context.evaluated_depsgraph_get(), max_resolution=1)
+    bad = np.r_[9, 12]
     assert geom.n_curves == 2 and np.all(geom.radius[bad] == np.float32(extract.DEFAULT_RADIUS))
-    assert np.all(np.delete(geom.radius, bad) == np.float32(0.01))
+    assert np.all(geom.radius[:8] == 0.0)
+    assert np.all(np.delete(geom.radius, np.r_[0:8, bad]) == np.float32(0.01))
 
 
 def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer):
