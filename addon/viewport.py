@@ -27,7 +27,7 @@ import bpy
 import numpy as np
 
 from ..precompute import srbf
-from . import extract, properties
+from . import extract, properties, world_bake
 from .paths import user_cache
 from .renderer import HairRenderer
 
@@ -119,16 +119,8 @@ def _environment_key(look, scene):
         return ('STUDIO', look.studio_light, look.studio_rotation, look.studio_strength, look.n_lights,
                 look.fit_target)
     world = scene.world
-    tree = world.node_tree if world is not None else None
-    nodes = tree.nodes if tree is not None else ()
-    state = []
-    for node in nodes:
-        if node.bl_idname == 'ShaderNodeTexEnvironment' and node.image is not None:
-            state.append((node.image.name, tuple(node.image.size), node.image.is_dirty))
-        elif node.bl_idname in ('ShaderNodeMapping', 'ShaderNodeBackground'):
-            state.append(tuple(tuple(i.default_value) if hasattr(i.default_value, "__len__") else i.default_value
-                               for i in node.inputs if hasattr(i, "default_value")))
-    return ('WORLD', world.name if world else None, tuple(state), look.n_lights, look.fit_target)
+    light = world_bake.world_fingerprint(world) if world is not None and world.node_tree is not None else None
+    return ('WORLD', world.name if world else None, light, look.n_lights, look.fit_target)
 
 
 def lights_for(obj, scene):

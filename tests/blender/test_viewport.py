@@ -338,3 +338,22 @@ def test_the_panel_says_when_an_objects_multiple_scattering_is_skipped(lookdev_s
     draw(scene, True)
     assert hair.name not in viewport.STATE.renderer.ms_skipped
     assert not any("multiple scattering skipped" in text for kind, text in draw_panel(hair) if kind == "label")
+
+
+def test_a_baked_world_is_refitted_when_its_light_changes_not_its_layout(lookdev_scene):
+    """A Sky Texture world (baked): moving a node keeps the fitted lights, the sun's elevation refits."""
+    scene, hair = lookdev_scene
+    hair.hair_look.n_lights = 4
+    world = bpy.data.worlds.new("Sky")
+    world.use_nodes = True
+    sky = world.node_tree.nodes.new('ShaderNodeTexSky')
+    world.node_tree.links.new(sky.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    scene.world = world
+    first, _ = viewport.lights_for(hair, scene)
+    sky.location = (200.0, 100.0)
+    assert viewport.lights_for(hair, scene)[0] is first
+    sky.sun_elevation = 1.2
+    moved, _ = viewport.lights_for(hair, scene)
+    assert moved is not first
+    strongest = [lights.axes[np.argmax(lights.light_power().sum(axis=1))] for lights in (first, moved)]
+    assert strongest[1][2] > strongest[0][2] + 0.3              # the sun rose
