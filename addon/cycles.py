@@ -50,7 +50,7 @@ def export_material(obj, look, model='CHIANG', parametrization='ABSORPTION'):
 def render_reference(scene, path, samples=128, bounces=64, seed=0, shape='THICK', box_filter=False):
     """Render ``scene`` with Cycles as a reference (docs/validation.md: CPU, no adaptive sampling, no
     denoising or clamping, thick curves, transparent film), ``bounces`` 0 for direct light only; ``shape``
-    'THICK_LINEAR' draws the control polylines as our renderer does, ``box_filter`` a 1 px box pixel filter
+    'THICK_LINEAR' draws the control polylines, ``box_filter`` a 1 px box pixel filter
     (Cycles' default Blackman-Harris blurs strands across pixels).  Writes a 32-bit EXR at ``path`` and
     returns it as (H, W, 4) premultiplied linear RGBA, rows top-down."""
     scene.render.engine = 'CYCLES'
@@ -84,7 +84,8 @@ def render_stage(scene, path, stage, samples, seed=0):
     """Cycles' image of one parity stage: 'unshadowed' (every object visible to camera rays only, direct
     light: the BSDF and coverage; hiding objects from shadow rays alone is not enough, as the BSDF-sampled
     half of Cycles' multiple importance sampling still meets them), 'shadowed' (direct light with hair and
-    mesh shadows) or 'full' (64 bounces).  THICK_LINEAR curves and a 1 px box filter, as we draw."""
+    mesh shadows) or 'full' (64 bounces).  THICK curves (Cycles' own Catmull-Rom of the control points;
+    we draw the curves evaluated, docs/hair_geometry.md) and a 1 px box filter, as we draw."""
     if stage not in STAGES:
         raise ValueError(f"unknown parity stage {stage!r}: one of {', '.join(STAGES)}")
     for obj in scene.objects:
@@ -92,7 +93,7 @@ def render_stage(scene, path, stage, samples, seed=0):
             for ray in ("shadow", "diffuse", "glossy", "transmission", "volume_scatter"):
                 setattr(obj, "visible_" + ray, stage != "unshadowed")
     return render_reference(scene, path, samples, 64 if stage == "full" else 0, seed=seed,
-                            shape='THICK_LINEAR', box_filter=True)
+                            shape='THICK', box_filter=True)
 
 
 def our_stages(hair, camera, occluders, prm, lights, size, tabs=None):

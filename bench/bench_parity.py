@@ -28,7 +28,7 @@ from hair_lookdev.precompute import image_compare as compare, images, srbf  # no
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
 
 CACHE = os.path.join(common.ROOT, "bench", "cache")
-CACHE_VERSION = 1               # bump when the Cycles setup of a stage changes (cycles.render_stage)
+CACHE_VERSION = 2               # bump when the Cycles setup of a stage changes (cycles.render_stage)
 LOOKS = {"blond": (0.12, 0.2, 0.4), "brown": (0.6, 1.1, 2.0), "dark": (2.5, 3.4, 4.6)}
 # (case, head_groom arguments, HDRI, world rotation about z in degrees, strength, look)
 HEAD_CASES = (
@@ -123,7 +123,7 @@ def main():
     header = ("scene", "stage", "ours / Cycles, mean colour (R G B)", "4x4-block rel. RMSE",
               "Cycles seed 1 / seed 0 (noise floor)", "floor block RMSE")
     common.save_text("parity.md", f"# Decomposed parity with Cycles, {size} px, {samples} spp, {N_LIGHTS} SRBF lights\n\n"
-                     "Cycles: Principled Hair (Chiang, absorption as ours), THICK_LINEAR curves, 1 px box filter, "
+                     "Cycles: Principled Hair (Chiang, absorption as ours), THICK curves, 1 px box filter, "
                      "no clamping; the head is black diffuse.  Mean colours over the pixels whose nearest strand "
                      "covers at least half the pixel in our render.\n\n" + common.markdown_table(header, rows))
     save_panels(panels)
