@@ -3,7 +3,7 @@
 Builds the scene in Blender (head mesh, Curves groom, world with the HDRI, camera), extracts it the
 way the add-on does, fits the SRBF lights, bakes or loads the tables and renders with the GLSL
 closed form: single scattering, per-light self-shadowing and dual-scattering multiple scattering.
-Writes ``beauty.exr`` (layers R, TT, TRT, MS and the beauty), one PNG per output, the map and its SRBF
+Writes ``beauty.exr`` (the beauty as the main layer, layers R, TT, TRT, MS), one PNG per output, the map and its SRBF
 fit, the table textures, and ``report.md`` with the frame time of each stage.
 """
 from __future__ import annotations
@@ -136,7 +136,7 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
     maps = renderer.opacity_maps()
     t_maps = stages["+ self-shadowing"][0] - min(stages["+ self-shadowing"])
     layers = dict(lobes, beauty=beauty(lobes))
-    images.write_exr(os.path.join(output, "beauty.exr"), layers)
+    images.write_exr(os.path.join(output, "beauty.exr"), {"": layers["beauty"], **lobes})   # beauty: the main layer
     exposure = -float(np.log2(max(np.percentile(layers["beauty"][..., :3].max(-1)[layers["beauty"][..., 3] > 0.5],
                                                 99.5), 1e-6)))
     for name, img in layers.items():
@@ -167,7 +167,7 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
 
 Frame times are on this machine's GPU (no real GPU: Mesa llvmpipe on the CPU cores); multiple scattering
 runs at half rate (2x2 blocks).  Images: `beauty.png` (R + TT + TRT + MS), `{'.png`, `'.join(OUTPUTS)}.png`,
-`beauty.exr` (linear, premultiplied, layers R, TT, TRT, MS, beauty), `env.png` / `env_srbf.png` (the map
+`beauty.exr` (linear, premultiplied: the beauty as the main layer R G B A, layers R, TT, TRT, MS), `env.png` / `env_srbf.png` (the map
 and its fit), `tables/*.png`.
 """
     write_bytes_atomic(os.path.join(output, "report.md"), report.encode())
