@@ -28,13 +28,12 @@ class HAIRLOOK_OT_refit(_OnHairObject, bpy.types.Operator):
     bl_options = {'REGISTER'}
 
     def run(self, context, obj):
-        wm = context.window_manager
-        wm.progress_begin(0, 1)
+        viewport.show_progress(f"Hair Look: reading the environment of {obj.name} and fitting its lights", 0, 1)
         try:
             viewport.STATE.lights.pop(obj.name, None)
             _, report = viewport.lights_for(obj, context.scene)
         finally:
-            wm.progress_end()
+            viewport.end_progress()
         self.report({'INFO'}, f"{report.n_lights} SRBF lights, relative L2 {report.rel_l2:.3f} "
                               f"({'cache hit' if report.cache_hit else 'fitted'} in {report.seconds:.2f} s)")
         for area in context.screen.areas if context.screen else ():
