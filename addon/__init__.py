@@ -1,6 +1,6 @@
 """The Blender layer of hair_lookdev: registration of its settings, panel, viewport overlay and CLI command.
 
-``register()`` touches no ``bpy.data`` (PLATFORM.md §1.3); everything that needs scene data is
+``register()`` touches no ``bpy.data`` (docs/platform.md §1.3); everything that needs scene data is
 deferred to the first draw or operator call.
 """
 from . import cli, operators, properties, ui, viewport

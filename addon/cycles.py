@@ -1,7 +1,7 @@
 """Cycles export and import (a Principled Hair BSDF material of either model and any colour
 parametrisation from the look settings, and back) and Cycles reference renders.
 
-The mapping (``precompute/principled.py``, ALGORITHM.md §11) makes the viewport look and a Cycles
+The mapping (``precompute/principled.py``, docs/algorithm.md §11) makes the viewport look and a Cycles
 render start from the same values; the models differ, so the match is approximate.
 """
 from __future__ import annotations

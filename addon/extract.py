@@ -1,7 +1,7 @@
 """Scene extraction: hair from evaluated Curves objects, the environment from the world, camera matrices.
 
 Data flows one way: Blender data -> these functions -> numpy -> the renderer.  Only float32/int32
-``foreach_get`` reads (PLATFORM.md §4.1).
+``foreach_get`` reads (docs/platform.md §4.1).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Small gpu-module helpers: background GPU context, shader compilation with Blender's log, read-back.
 
-PLATFORM.md §2: in background mode the gpu module needs one tiny Workbench render first; compile
+docs/platform.md §2: in background mode the gpu module needs one tiny Workbench render first; compile
 errors raise a bare exception while the log goes to stdout or stderr, so both are captured here.
 """
 from __future__ import annotations
@@ -108,7 +108,7 @@ def rgba_texture(array):
 
 
 def read_rgba(framebuffer, width, height, slot=0):
-    """(H, W, 4) float32 of one colour slot, rows bottom-up (PLATFORM §2.5 stride fix)."""
+    """(H, W, 4) float32 of one colour slot, rows bottom-up (docs/platform.md §2.5 stride fix)."""
     buf = framebuffer.read_color(0, 0, width, height, 4, slot, 'FLOAT')
     buf.dimensions = width * height * 4
     return np.asarray(buf, dtype=np.float32).reshape(height, width, 4).copy()

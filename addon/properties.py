@@ -60,7 +60,7 @@ def _studio_items(self, context):
 
 
 def _from_melanin(self, context):
-    """Melanin and redness are an artist's way to pick the absorption (Cycles' melanin formula, §11): they
+    """Melanin and redness are an artist's way to pick the absorption (Cycles' melanin formula, docs/algorithm.md §11): they
     overwrite it; the absorption stays the one value the look, presets and Cycles export carry.  Written
     as the stored value, so that ``_to_melanin`` does not move the sliders being dragged."""
     self["absorption"] = principled.melanin_absorption(self.melanin, self.melanin_redness)

@@ -1,4 +1,4 @@
-"""Numpy twin of multiple scattering under SRBF lights: dual scattering (global + local), ALGORITHM.md §7.
+"""Numpy twin of multiple scattering under SRBF lights: dual scattering (global + local), docs/algorithm.md §7.
 
 ``shaders/dual_scattering.glsl`` mirrors these functions one to one.  Per light j the view-independent
 averages (§7.1-7.2) are taken at theta = |theta_j|; the forward spread (§7.3) comes from the hair count

@@ -1,5 +1,5 @@
 """Equirectangular environment maps: EXR loading, sanitising, Blender's lat-long convention, texel
-solid angles and area-correct resampling (ALGORITHM.md §4.4, §4.5 step 1; PLATFORM.md §5).
+solid angles and area-correct resampling (docs/algorithm.md §4.4, §4.5 step 1; docs/platform.md §5).
 
 Arrays are (H, W, 3) radiance, rows top-down (row 0 is +Z), as the OpenEXR wheel returns them.
 Blender's ``Image.pixels`` is bottom-up: the add-on flips it before handing it in.
@@ -16,7 +16,7 @@ from .images import openexr
 
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 REC709_LUMA = np.array([0.2126, 0.7152, 0.0722])
-# Lossy (DWA) EXRs hold tiny negatives (PLATFORM §5.1, about -0.002 on the bundled maps): negatives no
+# Lossy (DWA) EXRs hold tiny negatives (docs/platform.md §5.1, about -0.002 on the bundled maps): negatives no
 # larger than this fraction of the mean radiance are compression noise, clamped without a warning.
 NEGATIVE_NOISE = 0.02
 HALF_MAX = 65504.0         # the largest finite half float: a brighter sun is stored as +Inf
@@ -174,7 +174,7 @@ def texel_solid_angles(h: int, w: int) -> np.ndarray:
     return np.repeat(((2.0 * np.pi / w) * (z[:-1] - z[1:]))[:, None], w, axis=1)
 
 
-# ---------------------------------------------------------------- area-correct resampling §4.5.1
+# ---------------------------------------------------------------- area-correct resampling §4.5 step 1
 
 def downsample(env, h2: int, w2: int) -> np.ndarray:
     """Area-correct resampling to (h2, w2): each texel gets ∫L dω / Δω over its footprint (§4.5 step 1).

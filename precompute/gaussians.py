@@ -1,4 +1,4 @@
-"""Gaussian toolkit: 1D and circular Gaussians, products, integrals, erf/erfc and I0e (ALGORITHM §1.2, §3).
+"""Gaussian toolkit: 1D and circular Gaussians, products, integrals, erf/erfc and I0e (docs/algorithm.md §1.2, §3).
 
 Everything broadcasts and keeps the input float dtype (float32 in -> float32 math, the GLSL twin),
 float64 otherwise.  Constants are python floats so they never promote float32.

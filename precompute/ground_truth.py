@@ -1,4 +1,4 @@
-"""Float64 brute-force ground truth of single scattering (VALIDATION.md §3.2, ALGORITHM.md §4.1-4.2, §5.1).
+"""Float64 brute-force ground truth of single scattering (docs/validation.md §3.2, docs/algorithm.md §4.1-4.2, §5.1).
 
 L_o(ωo) = ∫ G(ωi; ξ, λ) S_t(ωi, ωo) cos θi dωi with dωi = cos θi dθi dφi in the fibre frame and S_t the exact
 model of ``marschner`` (no circular-Gaussian or table substitutes).  G separates exactly (§4.2):
@@ -200,7 +200,7 @@ def inner_phi(lobe, prm, theta_d, phi_o, phi_j, cc, n_phi):
     return np.einsum("kn,knc->kc", g, n)
 
 
-# ---------------------------------------------------------------- the SRBF integral (§5.1, VALIDATION §3.2)
+# ---------------------------------------------------------------- the SRBF integral (§5.1, docs/validation.md §3.2)
 
 def _lobe_srbf(prm, lobe, angles, lam, level, method):
     """L_o of one lobe at one resolution level, (3,)."""
@@ -251,7 +251,7 @@ def _pick_method(prm, lobe, method):
 
 
 def srbf_reference(prm, xi, lam, u, v, wo, lobe, tol=1e-6, method=None, min_level=0, return_info=False):
-    """L_o(ωo) = ∫ G(ωi; ξ, λ) S_t(ωi, ωo) cos θi dωi, (3,) RGB, unit amplitude (VALIDATION §3.2).
+    """L_o(ωo) = ∫ G(ωi; ξ, λ) S_t(ωi, ωo) cos θi dωi, (3,) RGB, unit amplitude (docs/validation.md §3.2).
 
     lobe: 'R', 'TT', 'TRT' or None (their sum, each converged on its own).  Resolutions double from
     `min_level` until the relative change is < tol (at most level MAX_LEVEL).  With return_info, also

@@ -1,4 +1,4 @@
-"""Float64 brute-force references of the dual-scattering terms (ALGORITHM.md §7), by quadrature of their
+"""Float64 brute-force references of the dual-scattering terms (docs/algorithm.md §7), by quadrature of their
 definitions over the exact Marschner model: no circular-Gaussian lobes, no tables, no closed forms.
 
 - Attenuations (§7.1): (1/pi) int |phi| N_t dphi and its complement, as h-integrals of ``marschner``.

@@ -1,4 +1,4 @@
-"""Marschner et al. 2003 hair scattering: the exact reference model of ALGORITHM.md section 2.
+"""Marschner et al. 2003 hair scattering: the exact reference model of docs/algorithm.md §2.
 
 The closed form approximates this model and the ground truth integrates it.  Everything is
 vectorised numpy and broadcasts; angles are radians.  Functions that take a ``HairParams``

@@ -1,4 +1,4 @@
-"""Numpy twin of the per-light deep opacity maps (ALGORITHM.md §6): map frames, layer ends, blur radii
+"""Numpy twin of the per-light deep opacity maps (docs/algorithm.md §6): map frames, layer ends, blur radii
 and the lookup of (optical depth tau_j, hair count n_j) at a point.  ``shaders/opacity.glsl`` and the
 opacity passes mirror these functions; the maps themselves are rasterised on the GPU (addon/opacity_maps.py).
 
@@ -8,7 +8,7 @@ plane.  Per texel: z0, the depth of the first strand, and the cumulative tau and
 nearer than z0 + D_k for the four layer ends D_k (the last layer takes everything behind it).
 
 The count is the expected number of strands a ray meets, the sum of the fragments' coverages alpha_s
-[PROP]; ALGORITHM §6's n = tau / (-ln(1 - alpha_s)) counts the strands in a texel's footprint instead,
+[PROP]; docs/algorithm.md §6's n = tau / (-ln(1 - alpha_s)) counts the strands in a texel's footprint instead,
 which for sub-texel strands (alpha_s ~ 0.03 at 256^2 over a head) is 30x the strands a ray actually
 passes and would extinguish the forward scattering of §7.3 after a few millimetres of hair.
 """

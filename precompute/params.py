@@ -1,6 +1,6 @@
 """Marschner hair parameters in model units (radians, absorption per unit fibre radius).
 
-ALGORITHM.md section 2.9 gives the defaults and ranges.  Artist units (degrees,
+docs/algorithm.md §2.9 gives the defaults and ranges.  Artist units (degrees,
 melanin) are converted in the add-on, once, at the boundary.
 """
 from __future__ import annotations

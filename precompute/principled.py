@@ -1,4 +1,4 @@
-"""Mapping between Blender's Principled Hair BSDF (Chiang and Huang models) and our model (ALGORITHM.md §11).
+"""Mapping between Blender's Principled Hair BSDF (Chiang and Huang models) and our model (docs/algorithm.md §11).
 
 Approximate by design: the models differ (near-field logistic azimuth, d'Eon lobes, TRRT+ lobe; Huang's
 microfacet lobes), so the mapping makes them start from the same look, not the same numbers.  The three

@@ -1,5 +1,5 @@
 """SRBF lights: the spherical Gaussian kernel, the light set, and the environment-map fit
-(ALGORITHM.md §4.1, §4.4, §4.5; VALIDATION.md §6).
+(docs/algorithm.md §4.1, §4.4, §4.5; docs/validation.md §6).
 
 The fit is deterministic numpy (no scipy), in linear radiance under solid-angle weights:
 1. compact bright sources (suns, lamps) found on the 128x64 fit grid are peeled off and each gets
@@ -422,7 +422,7 @@ def _adam(m, v, g, it, b1=0.9, b2=0.999):
     return mh / (np.sqrt(vh) + 1e-12 * math.sqrt(float(vh.max()) + 1e-300))
 
 
-# ---------------------------------------------------------------- bright sources (VALIDATION §6)
+# ---------------------------------------------------------------- bright sources (docs/validation.md §6)
 
 def _bright_sources(t: _Target, grid, n_max: int):
     """Texel groups of the compact bright sources (suns, lamps), strongest first, at most n_max.

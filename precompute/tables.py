@@ -1,8 +1,8 @@
-"""Parameter-free lookup tables, packed as the RGBA32F textures the shader samples (ALGORITHM §5.2-5.3, §7, §8).
+"""Parameter-free lookup tables, packed as the RGBA32F textures the shader samples (docs/algorithm.md §5.2-5.3, §7, §8).
 
 Every table depends on nothing but its coordinates (eta is only a coordinate), so one bake serves every
 hair, light and parameter edit.  Build in float64, store float32; a lookup emulates the GPU fetch exactly:
-texel centres at uv = (t(N-1)+0.5)/N, bilinear, clamp-to-edge (PLATFORM §2.4).
+texel centres at uv = (t(N-1)+0.5)/N, bilinear, clamp-to-edge (docs/platform.md §2.4).
 
 Width axes use u = lambda/(1+lambda) on [U_MIN, 1]: U_MIN = u(LAM_MIN = 0.005), and the last texel row
 u = 1 holds the lambda -> infinity limit, so any width from LAM_MIN to infinity is a valid query (smaller
@@ -242,7 +242,7 @@ def _coordinate(x, axis):
 
 
 def _bilinear(tex, x, y, x_axis, y_axis):
-    """Linear + clamp-to-edge fetch of an (H, W, 4) texture, float32 (PLATFORM §2.4)."""
+    """Linear + clamp-to-edge fetch of an (H, W, 4) texture, float32 (docs/platform.md §2.4)."""
     ix, fx, nx = _coordinate(x, x_axis)
     iy, fy, ny = _coordinate(y, y_axis)
     jx, jy = np.minimum(ix + 1, nx - 1), np.minimum(iy + 1, ny - 1)

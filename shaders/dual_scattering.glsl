@@ -1,5 +1,5 @@
 /* Multiple scattering under SRBF lights: dual scattering, global + local (mirrors
- * precompute/dual_scattering.py, ALGORITHM.md §7).  Lobe index: 0 = R, 1 = TT, 2 = TRT, 3 = backscatter. */
+ * precompute/dual_scattering.py, docs/algorithm.md §7).  Lobe index: 0 = R, 1 = TT, 2 = TRT, 3 = backscatter. */
 
 #define P_F_0 vec4(4.934802, 2.283185, 1.467401, 1.077679)
 #define P_F_1 vec3(0.850551, 0.702143, 0.597681)

@@ -1,4 +1,4 @@
-/* Gaussian toolkit (mirrors precompute/gaussians.py; ALGORITHM.md §1.2, §3). */
+/* Gaussian toolkit (mirrors precompute/gaussians.py; docs/algorithm.md §1.2, §3). */
 
 #define PI 3.14159265358979
 #define TWO_PI 6.28318530717959

@@ -1,4 +1,4 @@
-/* Marschner model pieces the closed form evaluates analytically (mirrors precompute/marschner.py, §2). */
+/* Marschner model pieces the closed form evaluates analytically (mirrors precompute/marschner.py, docs/algorithm.md §2). */
 
 #define COS_MIN 1.0e-3
 

@@ -1,4 +1,4 @@
-/* Half-rate multiple scattering (ALGORITHM.md §7.6: the global and local terms vary slowly): one
+/* Half-rate multiple scattering (docs/algorithm.md §7.6: the global and local terms vary slowly): one
  * evaluation per 2x2 block, at its first hair pixel; alpha 1 marks blocks that hold hair. */
 void main()
 {

@@ -1,5 +1,5 @@
 /* Per-light deep opacity maps: tile layout, light-space coordinates, layer interpolation and the lookup
- * of (optical depth, hair count) at a point (mirrors precompute/opacity.py, ALGORITHM.md §6).  All maps
+ * of (optical depth, hair count) at a point (mirrors precompute/opacity.py, docs/algorithm.md §6).  All maps
  * share one atlas; light j's square tile of shadow.grid.y texels sits at column j % grid.x, row j / grid.x. */
 
 #define PIXEL_TAU_SMALL 1.0e-3

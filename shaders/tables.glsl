@@ -1,4 +1,4 @@
-/* Parameter-free tables (mirrors precompute/tables.py lookups, ALGORITHM.md §8).
+/* Parameter-free tables (mirrors precompute/tables.py lookups, docs/algorithm.md §8).
  * Bilinear filtering is done here from four texelFetch reads, exactly as the numpy emulation does, so
  * results do not depend on a GPU's fixed-point filter weights.  TABLE_AXES_* constants are generated
  * by the renderer from precompute/tables.LAYOUT. */

@@ -40,7 +40,7 @@ def test_register_unregister_reregister_leaves_nothing_behind(clean_scene):
 
 
 def test_register_touches_no_blend_data():
-    """PLATFORM.md §1.3: register() may not use bpy.data or bpy.context (the wheel does not enforce it)."""
+    """docs/platform.md §1.3: register() may not use bpy.data or bpy.context (the wheel does not enforce it)."""
     for name in os.listdir(ADDON):
         if not name.endswith(".py"):
             continue

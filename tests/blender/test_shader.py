@@ -1,7 +1,7 @@
 """The GLSL closed form against its numpy twin and against the ground truth (background bpy, llvmpipe).
 
 The shading pass is driven with G-buffers made in numpy (known tangents, axes and view directions per
-pixel), so these tests isolate the shader math from rasterisation (VALIDATION.md §3.4, §3.9).
+pixel), so these tests isolate the shader math from rasterisation (docs/validation.md §3.4, §3.9).
 """
 import dataclasses
 

@@ -1,6 +1,6 @@
 """Self-shadowing (per-light deep opacity maps) and multiple scattering on the GPU: the maps against a
 slab of known optical depth, visibility ordering, GLSL against the numpy twins per pixel, physical
-trends, stability, and the update schedule (ALGORITHM.md §6-7, §9)."""
+trends, stability, and the update schedule (docs/algorithm.md §6-7, §9)."""
 import itertools
 import math
 

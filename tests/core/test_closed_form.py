@@ -1,6 +1,6 @@
 """The shader's numpy twin (precompute/closed_form.py) against the brute-force ground truth.
 
-ALGORITHM.md §15 "Lobe representation and single scattering" and "Robustness, precision":
+docs/algorithm.md §15 "Lobe representation and single scattering" and "Robustness, precision":
 closed form vs float64 sphere quadrature of the exact Marschner model under single SRBF lights,
 float32 conditioning, the wide/narrow SRBF switch, per-node lambda', and stability sweeps.
 """
@@ -26,7 +26,7 @@ REGULAR = [(-0.6, 0.5, 0.3), (-0.6, -0.3, 2.9), (-0.2, 0.1, 1.7), (0.0, 0.0, 3.1
            (0.2, -0.5, 2.4), (0.4, -0.2, 1.2), (0.5, 0.1, 2.9), (0.6, -0.6, 0.2), (0.3, 0.6, 2.0)]
 GRAZING = [(1.3, -1.45, 0.4), (1.3, -0.6, 3.0), (0.2, 1.48, 1.0), (-0.4, -1.48, 2.5), (1.45, 1.45, 0.0),
            (-1.2, 1.3, 3.1)]
-# rel-L2 budgets per lobe over the REGULAR set, by bandwidth (ALGORITHM §12: TT <= 8-14 %, TRT 2-15 %,
+# rel-L2 budgets per lobe over the REGULAR set, by bandwidth (docs/algorithm.md §12: TT <= 8-14 %, TRT 2-15 %,
 # R < 0.5 % representation + quadrature; narrow SRBFs see the representation pointwise).
 BUDGET = {"R": 0.03, "TT": 0.06, "TRT": 0.15}
 GRAZING_BUDGET = {"R": 0.25, "TT": 0.25, "TRT": 0.4}

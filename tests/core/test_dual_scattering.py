@@ -1,5 +1,5 @@
 """Multiple scattering: the numpy twin (precompute/dual_scattering.py) against direct quadrature of the
-ALGORITHM.md §7 definitions over the exact Marschner model (precompute/ground_truth_dual.py), the
+docs/algorithm.md §7 definitions over the exact Marschner model (precompute/ground_truth_dual.py), the
 Eq. 29 closed forms against their series, and stability over the parameter sweep."""
 import itertools
 import math

@@ -2,7 +2,7 @@
 
 The ground truth is the exact Marschner model summed over every texel of the map (256x128, area
 averaged) as a directional light.  The supplemental document's Fig. 4 claim is that 10 SRBF lights
-beat 240 directional lights sampled from the map (on a sky-dominated probe); ALGORITHM.md §15.
+beat 240 directional lights sampled from the map (on a sky-dominated probe); docs/algorithm.md §15.
 Shading points are groom-like: strands hanging within 50 degrees of -Z, views near the horizon.
 """
 import numpy as np

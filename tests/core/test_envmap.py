@@ -1,5 +1,5 @@
 """Environment maps: EXR loading and bad input, Blender's equirect convention, texel solid angles,
-area-correct resampling (ALGORITHM.md §4.4, §4.5 step 1, §15 "SRBF lighting"; PLATFORM.md §5)."""
+area-correct resampling (docs/algorithm.md §4.4, §4.5 step 1, §15 "SRBF lighting"; docs/platform.md §5)."""
 import math
 import warnings
 
@@ -79,7 +79,7 @@ def test_solid_angles_match_quadrature():
     assert np.allclose(envmap.texel_solid_angles(256, 512)[:, 0], mid, rtol=1e-4)
 
 
-# ---------------------------------------------------------------- area-correct resampling §4.5.1
+# ---------------------------------------------------------------- area-correct resampling §4.5 step 1
 
 def _power(img):
     h, w = img.shape[:2]
@@ -129,7 +129,7 @@ def test_downsample_keeps_dtype_and_constants():
 # ---------------------------------------------------------------- EXR loading
 
 def test_load_bundled_hdri_orientation():
-    """Brightest directions of the bundled maps (PLATFORM.md §5.3 table) prove rows and u."""
+    """Brightest directions of the bundled maps (docs/platform.md §5.3 table) prove rows and u."""
     table = {"city": (0.54, -0.40, 0.74), "courtyard": (-0.89, -0.39, 0.25),
              "forest": (0.76, -0.55, 0.34), "interior": (0.02, 0.54, 0.84),
              "night": (0.20, 0.97, 0.11), "studio": (-0.53, 0.85, 0.06),

@@ -1,4 +1,4 @@
-"""ALGORITHM §15 "Gaussian toolkit and special functions", tolerances of §12, against independent oracles.
+"""docs/algorithm.md §15 "Gaussian toolkit and special functions", tolerances of §12, against independent oracles.
 
 Oracles: scipy.special (erf, erfc, i0e), scipy.integrate.quad (nested for the 2D integrals), closed forms written out here.
 Measured numbers are printed (run with -s to see them).
@@ -256,7 +256,7 @@ def test_erf_as_errors():
     erfc_rel = np.max(np.abs(G.erfc_as(xc) / sp.erfc(xc.astype(float)) - 1))
     one_minus = abs((1 - G.erf_as(np.float32(3))) / sp.erfc(3) - 1)
     x64 = np.linspace(0, 6, 60001)
-    erfc_abs = np.max(np.abs(G.erfc_as(x64) - sp.erfc(x64)))                # A&S states 1.5e-7 (VALIDATION §5.4)
+    erfc_abs = np.max(np.abs(G.erfc_as(x64) - sp.erfc(x64)))                # A&S states 1.5e-7 (docs/validation.md §5.4)
     print(f"\n§3.4 erf 7.1.25 float32 max abs {abs_err:.2e}; series rel (0,0.5] f32 {rel_small[np.float32]:.2e} "
           f"f64 {rel_small[np.float64]:.2e}; erfc 7.1.26 rel x<=3 f32 {erfc_rel:.2e}, abs f64 {erfc_abs:.2e}; "
           f"1-erf(3) rel {one_minus:.3f}")

@@ -1,4 +1,4 @@
-"""Self-checks of the brute-force ground truth (VALIDATION.md §3.2).
+"""Self-checks of the brute-force ground truth (docs/validation.md §3.2).
 
 Oracles: the closed-form SRBF integral, dense midpoint sums of marschner.scattering over the sphere,
 marschner.azimuthal_integral (an independent h-quadrature), the pointwise root-sum path, and environment

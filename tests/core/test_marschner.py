@@ -1,4 +1,4 @@
-"""Marschner reference model (ALGORITHM.md section 2; section 15 "Scattering model"; VALIDATION.md 3.1, 3.5, 3.6).
+"""Marschner reference model (docs/algorithm.md §2, §15 "Scattering model"; docs/validation.md §3.1, §3.5, §3.6).
 
 Every check compares against an independent evaluation written here: textbook Fresnel (sine and
 tangent laws), brentq roots, histograms of phi(p, h) over dense h, scipy quadrature, brute-force
@@ -99,7 +99,7 @@ def test_fresnel_at_theta_d_0_is_textbook_dielectric_fresnel():
         assert eta_p == pytest.approx(eta, rel=1e-15) and eta_pp == pytest.approx(eta, rel=1e-15)
         np.testing.assert_allclose(m.fresnel_ext(eta_p, eta_pp, gamma), textbook_fresnel(eta, gamma),
                                    rtol=1e-9, atol=1e-13)
-    # VALIDATION 5.3 table at eta = 1.55, given to 4 decimals
+    # docs/validation.md §5.3 table at eta = 1.55, given to 4 decimals
     cosines = np.array([0.9, 0.7, 0.5, 0.3, 0.1, 0.01])
     table = np.array([0.0474, 0.0580, 0.0973, 0.2167, 0.5771, 0.9444])
     np.testing.assert_allclose(m.fresnel(1.55, 1.55, np.arccos(cosines)), table, atol=6e-5)
@@ -150,7 +150,7 @@ def test_eta_pp_below_one_beyond_57_degrees_without_nan():
         assert np.all(np.isfinite(a)) and np.all(a >= 0)
 
 
-# ---------------------------------------------------------------- attenuation identity (VALIDATION 3.1)
+# ---------------------------------------------------------------- attenuation identity (docs/validation.md §3.1)
 
 def test_attenuation_identity_sum_equals_one_minus_f2_one_minus_f():
     h = np.linspace(0.0, 1.0, 17)
@@ -476,7 +476,7 @@ def test_azimuthal_integral_broadcasts_and_takes_rgb_f():
         np.testing.assert_allclose(got[i], single, rtol=1e-12)
 
 
-# ---------------------------------------------------------------- symmetry and absorption (VALIDATION 2.1, 3.6)
+# ---------------------------------------------------------------- symmetry and absorption (docs/validation.md §2.1, §3.6)
 
 def test_reciprocity_and_azimuthal_symmetry():
     rng = np.random.default_rng(7)
@@ -534,7 +534,7 @@ def test_absorption_behaviour():
             assert np.all(m.lobe_energy(p, 0.3, dark) < 1e-6 * m.lobe_energy(0, 0.3, dark))
 
 
-# ---------------------------------------------------------------- robustness (VALIDATION 3.5)
+# ---------------------------------------------------------------- robustness (docs/validation.md §3.5)
 
 def finite_nonneg(x):
     x = np.asarray(x)

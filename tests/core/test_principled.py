@@ -1,4 +1,4 @@
-"""The Principled Hair mapping (ALGORITHM.md §11) against Cycles' published formulas."""
+"""The Principled Hair mapping (docs/algorithm.md §11) against Cycles' published formulas."""
 import math
 
 import pytest

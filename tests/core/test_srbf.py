@@ -1,4 +1,4 @@
-"""SRBF lights and the environment fit (ALGORITHM.md §4, §15 "SRBF lighting"; VALIDATION.md §6).
+"""SRBF lights and the environment fit (docs/algorithm.md §4, §15 "SRBF lighting"; docs/validation.md §6).
 
 The bundled-HDRI fits (8 maps x N in {8, 16, 32, 64}) are made once per session and cached under
 .cache/ keyed by the source of precompute/ (any code change refits).
@@ -122,7 +122,7 @@ def test_nnls_matches_scipy(seed):
 # ---------------------------------------------------------------- synthetic recovery
 
 def test_synthetic_recovery():
-    """A map made of K known SGs is fitted back with K lobes (VALIDATION §6)."""
+    """A map made of K known SGs is fitted back with K lobes (docs/validation.md §6)."""
     axes = _unit(np.array([[0.3, 0.2, 0.93], [-0.7, 0.6, 0.2], [0.5, -0.8, -0.3],
                            [-0.2, -0.3, -0.93]]))
     lam = np.array([0.25, 0.4, 0.6, 0.3])

@@ -67,7 +67,7 @@ def scattering_bound(prm):
 
 def chart_area(lam, theta_j):
     """P_j = int G dtheta dphi of the module docstring: int g^c(theta; theta_j, lam) 2 pi I0e(2 cos theta
-    cos theta_j / lam^2) dtheta over [-pi/2, pi/2] (ALGORITHM.md §4.2's exact separation)."""
+    cos theta_j / lam^2) dtheta over [-pi/2, pi/2] (docs/algorithm.md §4.2's exact separation)."""
     def f(theta):
         g = math.exp(-4.0 * math.sin(0.5 * (theta - theta_j)) ** 2 / lam ** 2)
         return g * 2.0 * math.pi * special.i0e(2.0 * math.cos(theta) * max(math.cos(theta_j), 0.0) / lam ** 2)

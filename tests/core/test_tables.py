@@ -1,4 +1,4 @@
-"""Parameter-free tables (ALGORITHM §5.2-5.3, §7.1, §7.4, §8; VALIDATION §3.7; PLATFORM §2.4).
+"""Parameter-free tables (docs/algorithm.md §5.2-5.3, §7.1, §7.4, §8; docs/validation.md §3.7; docs/platform.md §2.4).
 
 Oracles are independent: scipy.integrate.quad / scipy.special, an exact Fresnel written here, dense periodic
 trapezoids and numpy's own polynomial fit.  Lookups are compared off-grid (bilinear, GPU-equivalent), at texel
