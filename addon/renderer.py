@@ -1,6 +1,6 @@
 """The one GPU hair renderer: viewport, batch renders and tests all go through ``HairRenderer``.
 
-Deferred layout (PLATFORM.md §8): occluders (and, in the viewport, the scene's depth) go into the
+Deferred layout (docs/platform.md §8): occluders (and, in the viewport, the scene's depth) go into the
 depth buffer; a coverage pass sums every strand's optical depth; a G-buffer pass keeps the nearest
 strand's camera-facing ribbon (tangent, major axis, position, per-strand overrides);
 then one full-screen pass evaluates the closed forms of ``shaders/single_scattering.glsl`` and
@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from ..precompute import dual_scattering, tables as tables_mod
+from ..precompute import closed_form, dual_scattering, tables as tables_mod
 from ..precompute.params import LOBES
 from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
 from .opacity_maps import OPACITY_TEXTURES, Bounds, OpacityMaps, OpacityPasses, ShadowSettings
@@ -33,6 +33,7 @@ VERTEX_STRANDS = (("a_sigma", 4), ("a_shift", 3), ("a_width", 3), ("a_optics", 2
 VERTEX_FLOATS = sum(n for _, n in VERTEX_CORE + VERTEX_STRANDS)        # the budget assumes the full format
 LOD_STRIDES = (4, 2)               # far hair: every k-th strand, k times its optical depth ("Thin Far Hair")
 LOD_STRANDS_PER_PIXEL = 8.0        # ... while k x this many strands (estimated) share a pixel (bench/results/lod.md)
+CLOSED_FORM_CONSTANTS = ("TT_WINDOW", "TT_KEPT_MIN")   # stated in closed_form.py, #defined for the shader
 GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 4.5M points)
 
 
@@ -166,6 +167,12 @@ def table_axis_defines() -> str:
             lines.append(f"#define TABLE_AXES_{name}_{tag} vec3({_glsl_float(axis.lo)}, "
                          f"{_glsl_float(axis.hi)}, {_glsl_float(axis.n)})")
     return "\n".join(lines) + "\n"
+
+
+def closed_form_defines() -> str:
+    """#defines of the closed form's constants that only Python states (precompute/closed_form.py)."""
+    return "".join(f"#define {name} {_glsl_float(getattr(closed_form, name))}\n"
+                   for name in CLOSED_FORM_CONSTANTS)
 
 
 def _ribbon_indices(offsets: np.ndarray) -> np.ndarray:
@@ -331,7 +338,7 @@ class HairRenderer:
                              ("gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl",
                               "opacity.glsl", "dual_scattering.glsl", "view_depth.glsl", "gbuffer_read.glsl",
                               main),
-                             table_axis_defines() + f"#define SHADE_FLAGS {int(flags)}\n"
+                             table_axis_defines() + closed_form_defines() + f"#define SHADE_FLAGS {int(flags)}\n"
                              f"#define SEGMENT_CAP {segment_cap(flags)}\n")
 
     # ---------------------------------------------------------------- state updates

@@ -1,6 +1,6 @@
 """Numpy twin of the hair shader: closed-form single scattering of R, TT and TRT under SRBF lights.
 
-ALGORITHM.md §5.  ``shaders/single_scattering.glsl`` mirrors these functions one to one (same names,
+docs/algorithm.md §5.  ``shaders/single_scattering.glsl`` mirrors these functions one to one (same names,
 same order, same clamps), so the two can be read side by side; the GPU tests compare them per pixel.
 
 Shapes: shading points on the leading axes ``(...)``, quadrature nodes on axis ``K`` after them,
@@ -25,6 +25,8 @@ COS2_D_MIN = 1e-12              # below it cos^2(theta_d) counts as 0 in that ra
 KAPPA_AZ_MIN = 1e-12            # SRBF azimuthal sharpness floor: lam' = 1.4e6 is uniform, and finite
 EXP_MAX = 80.0                  # exponent clamp: nodes of culled lobes stay finite
 MAX_SEGMENTS = 8                # §5.4 step 2: n in {2, 4, 8}; all three share the 9 nodes of n = 8
+TT_WINDOW = 1.5                 # §5.2 TT window: kappa_w (1 - cos phi_cut), measured (docs/closed_form.md)
+TT_KEPT_MIN = 0.05              # the window never scales TT by more than 1 / 0.05
 KAPPA_POINT = 1.0e6             # azimuthal sharpness standing in for a directional light (lam' = 1.4 mrad)
 
 
@@ -132,11 +134,29 @@ def tt_lobe(prm, tables, theta_d, sigma_a):
     return a * np.exp(-2.0 * sigma_p), kappa
 
 
+def tt_window(eta_p, kappa):
+    """§5.2 TT window (docs/closed_form.md): TT scatters only into |phi| >= phi_cut = 2 asin(1/eta'); the lobe
+    times 1 - exp(kappa_w (cos phi - 1)), kappa_w = TT_WINDOW / (1 - cos phi_cut) = TT_WINDOW eta'^2 / 2, is
+    the lobe less a notch lobe: the product of the lobe at pi and the window's Gaussian at 0, of sharpness
+    |kappa_w - kappa| centred at 0 or pi.  -> (energy-keeping scale, ell, mu, kappa of the notch)."""
+    kappa_w = (0.5 * TT_WINDOW * np.square(eta_p))[..., None]
+    kappa_n = np.abs(kappa_w - kappa)
+    ell = kappa_n - kappa_w - kappa
+    mu = np.where(kappa_w >= kappa, 0.0, math.pi)
+    whole = circ_integral_kappa(kappa)
+    scale = whole / np.maximum(whole - np.exp(ell) * circ_integral_kappa(kappa_n), TT_KEPT_MIN * whole)
+    return scale, ell, mu, kappa_n
+
+
 def tt_inner(prm, tables, theta_d, sigma_a, phi_o, phi_j, kappa_p):
-    """§5.3 TT: N_TT = a_TT 2pi e^l I0e(kappa3), the lobe at phi_o - pi against the SRBF."""
+    """§5.3 TT: the windowed lobe at phi_o - pi against the SRBF, max(0, lobe - notch), energy kept."""
     a, kappa = tt_lobe(prm, tables, theta_d, sigma_a)
-    return circular_lobe_against_srbf(a, math.pi, kappa, phi_o[..., None], phi_j[..., None],
-                                      kappa_p[..., None])
+    eta_p, _ = marschner.bravais(prm.eta, theta_d)
+    scale, ell, mu, kappa_n = tt_window(eta_p, kappa)
+    po, pj, kp = phi_o[..., None], phi_j[..., None], kappa_p[..., None]
+    lobe = circular_lobe_against_srbf(a, math.pi, kappa, po, pj, kp)
+    notch = circular_lobe_against_srbf(a * np.exp(ell), mu, kappa_n, po, pj, kp)
+    return scale * np.maximum(lobe - notch, 0.0)
 
 
 def trt_lobes(prm, tables, theta_d, sigma_a, eta_s):

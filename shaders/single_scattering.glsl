@@ -1,5 +1,5 @@
 /* Closed-form single scattering of R, TT and TRT under SRBF lights (mirrors precompute/closed_form.py,
- * ALGORITHM.md §5).  Lobe index: 0 = R, 1 = TT, 2 = TRT. */
+ * docs/algorithm.md §5).  Lobe index: 0 = R, 1 = TT, 2 = TRT. */
 
 #define SQRT_2PI 2.50662827463100
 #define LOG_B_MIN -9.21034037197618
@@ -124,14 +124,31 @@ void tt_lobe(HairParams prm, float theta_d, out vec3 a, out vec3 kappa)
   }
 }
 
-/* §5.3 TT: N_TT = a_TT 2pi e^l I0e(kappa3), the lobe at phi_o - pi against the SRBF */
+/* §5.2 TT window (docs/closed_form.md): the lobe times 1 - exp(kappa_w (cos phi - 1)), kappa_w = TT_WINDOW
+ * eta'^2 / 2, is the lobe less a notch of sharpness |kappa_w - kappa| at 0 or pi; returns (energy-keeping
+ * scale, ell, mu, kappa) of the notch */
+vec4 tt_window(float eta_p, float kappa)
+{
+  float kappa_w = 0.5 * TT_WINDOW * eta_p * eta_p;
+  float kappa_n = abs(kappa_w - kappa);
+  float ell = kappa_n - kappa_w - kappa;
+  float whole = circ_integral_kappa(kappa);
+  float scale = whole / max(whole - exp(ell) * circ_integral_kappa(kappa_n), TT_KEPT_MIN * whole);
+  return vec4(scale, ell, (kappa_w >= kappa) ? 0.0 : PI, kappa_n);
+}
+
+/* §5.3 TT: the windowed lobe at phi_o - pi against the SRBF, max(0, lobe - notch), energy kept */
 vec3 tt_inner(HairParams prm, float theta_d, float phi_o, float phi_j, float kappa_p)
 {
   vec3 a, kappa;
   tt_lobe(prm, theta_d, a, kappa);
+  float eta_p = bravais(prm.eta, theta_d).x;
   vec3 out_v;
   for (int c = 0; c < 3; c++) {
-    out_v[c] = circular_lobe_against_srbf(a[c], PI, kappa[c], phi_o, phi_j, kappa_p);
+    vec4 w = tt_window(eta_p, kappa[c]);
+    float lobe = circular_lobe_against_srbf(a[c], PI, kappa[c], phi_o, phi_j, kappa_p);
+    float notch = circular_lobe_against_srbf(a[c] * exp(w.y), w.z, w.w, phi_o, phi_j, kappa_p);
+    out_v[c] = w.x * max(lobe - notch, 0.0);
   }
   return out_v;
 }

@@ -240,3 +240,20 @@ def test_directional_lights_from_a_map_keep_its_power():
     kept, dropped = lights.culled(0.2)
     assert isinstance(kept, DirectionalLights) and 0.0 < dropped <= 0.2
     np.testing.assert_allclose(kept.power() @ envmap.REC709_LUMA, (1 - dropped) * (env.power() @ envmap.REC709_LUMA))
+
+
+# Backscatter views where exact TT is 0 (|phi| < 2 asin(1/eta'): 1.4 rad for eta 1.55, 0.9 for 2.2): blond
+# (no absorption) and a high IOR, the light 0-0.55 rad from the view in azimuth.  One circular Gaussian at
+# pi left 3.3-4.3 % (blond) and 32-40 % (eta 2.2) of the exact sum there as TT; the window leaves under 3 %
+# and 7.5-8.5 % (docs/closed_form.md).
+BACKSCATTER = [(0.2, -0.1, d) for d in (0.0, 0.2, 0.4, 0.55)]
+LEAK_BUDGET = {"blond": 0.03, "eta 2.2": 0.10}
+
+
+@pytest.mark.parametrize("name, prm", [("blond", HairParams(sigma_a=(0.0, 0.0, 0.0))),
+                                       ("eta 2.2", HairParams(sigma_a=(0.0, 0.0, 0.0), eta=2.2))])
+@pytest.mark.parametrize("lam", (0.05, 0.2))
+def test_tt_does_not_leak_into_backscatter(tabs, name, prm, lam):
+    tt = sum(closed_form_single(tabs, *c, lam, prm=prm)["TT"] for c in BACKSCATTER)
+    exact = sum(reference_single(*c, lam, t, prm=prm) for c in BACKSCATTER for t in LOBES)
+    assert np.all(tt <= LEAK_BUDGET[name] * exact), (tt / exact)
