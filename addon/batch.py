@@ -26,8 +26,9 @@ from ..precompute import images, srbf
 from ..precompute.cache import atomic_path
 from . import extract
 from .paths import user_cache
-from .opacity_maps import ShadowSettings
-from .renderer import OUTPUTS, HairRenderer, beauty
+from .render.opacity_maps import ShadowSettings
+from .render.renderer import OUTPUTS, beauty
+from .render_setup import new_renderer
 
 FRAME_RANGE = re.compile(r"\s*(-?\d+)\s*(?:-\s*(-?\d+)\s*)?")
 DEFAULT_NAME = "frame_####"             # the file name pattern in an --output folder without '#'
@@ -281,7 +282,7 @@ def render_frames(scene, args, log=print) -> list:
     outputs = [frame_paths(args.output, frame) for frame in frames]
     images.openexr()                     # the wheel is there, before a frame renders
     fit = light_fitter(*environment(scene, args.env))
-    renderer = HairRenderer()
+    renderer = new_renderer()
     written = []
     for i, (frame, (exr, png)) in enumerate(zip(frames, outputs)):
         png = png if args.png else None

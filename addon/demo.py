@@ -18,7 +18,8 @@ from ..precompute import images, srbf, tables
 from ..precompute.cache import write_bytes_atomic
 from ..precompute.params import HairParams
 from . import extract, groom
-from .renderer import OUTPUTS, HairRenderer, beauty
+from .render.renderer import OUTPUTS, beauty
+from .render_setup import new_renderer
 
 BACKGROUND = 0.05                       # linear grey behind the hair in the PNGs
 
@@ -117,7 +118,7 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
     tabs, tinfo = tables.load_or_bake()
 
     t0 = time.perf_counter()
-    renderer = HairRenderer(tabs)
+    renderer = new_renderer(tabs)
     t_init = time.perf_counter() - t0
     renderer.set_geometry(geom)
     renderer.set_occluders(head)

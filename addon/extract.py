@@ -15,7 +15,7 @@ import numpy as np
 from ..precompute import curves, principled
 from ..precompute.envmap import EXR_MAGIC, EnvMap, EnvMapError
 from ..precompute.params import LOBES
-from .renderer import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_bytes
+from .render.geometry import GEOMETRY_BUDGET, GeometryTooLarge, HairGeometry, geometry_bytes
 
 DEFAULT_RADIUS = 0.00004            # metres: a human hair radius (40 micrometres) where none is given
 DEFAULT_RESOLUTION = 12             # Blender's points per curve segment where a Curves has no resolution

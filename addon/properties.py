@@ -248,7 +248,7 @@ class HairLookSettings(bpy.types.PropertyGroup):
         return next(n for key, n, _ in QUALITY_SEGMENTS if key == self.quality)
 
     def shadow_settings(self):
-        from .opacity_maps import ShadowSettings
+        from .render.opacity_maps import ShadowSettings
         return ShadowSettings(size=int(self.shadow_map_size))
 
     def to_params(self) -> HairParams:

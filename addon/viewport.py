@@ -29,7 +29,7 @@ import numpy as np
 from ..precompute import srbf
 from . import extract, properties, world_bake
 from .paths import user_cache
-from .renderer import HairRenderer
+from .render_setup import new_renderer
 
 
 class LookdevState:
@@ -51,7 +51,7 @@ class LookdevState:
 
     def renderer_get(self):
         if self.renderer is None:
-            self.renderer = HairRenderer()
+            self.renderer = new_renderer()
         return self.renderer
 
     def forget(self, name):

@@ -20,8 +20,8 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import cycles, demo, extract  # noqa: E402
-from hair_lookdev.addon.gpu_util import ensure_gpu_context  # noqa: E402
-from hair_lookdev.addon.renderer import HairRenderer, beauty  # noqa: E402
+from hair_lookdev.addon.render.renderer import beauty  # noqa: E402
+from hair_lookdev.addon.render_setup import ensure_gpu_context, new_renderer  # noqa: E402
 from hair_lookdev.precompute import image_compare as compare, srbf  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
 
@@ -59,7 +59,7 @@ def main():
     linear = cycles_image(scene, 'THICK_LINEAR', args.samples, 0, folder)
     env, rotation, strength = extract.environment_from_world(scene.world)
     lights = srbf.fit_srbf_to_error(env, 0.0, 40)[0].rotated(rotation).scaled(strength)
-    r = HairRenderer()
+    r = new_renderer()
     view = extract.camera_view(cam, args.size, args.size)
     mask = thick[..., 3] > 0.5
     rows = [("Cycles THICK seed 1 (floor)", *metrics(thick2, thick, mask), "", ""),

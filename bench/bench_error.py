@@ -34,7 +34,7 @@ common.load_package()
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import demo, extract, groom  # noqa: E402
-from hair_lookdev.addon.renderer import HairRenderer  # noqa: E402
+from hair_lookdev.addon.render_setup import new_renderer  # noqa: E402
 from hair_lookdev.precompute import ground_truth, srbf  # noqa: E402
 from hair_lookdev.precompute.directional import DirectionalLights  # noqa: E402
 from hair_lookdev.precompute.envmap import EnvMap  # noqa: E402
@@ -287,7 +287,7 @@ def main(quick=False):
     hdris = HDRIS[:1] if quick else HDRIS
     srbf_n = SRBF_N[:4] if quick else SRBF_N
     dir_n = DIRECTIONAL_N[:3] if quick else DIRECTIONAL_N
-    renderer = HairRenderer()
+    renderer = new_renderer()
     renderer.set_occluders(demo.sphere_triangles(groom.HEAD_RADIUS))
     envs = {name: hdri(name) for name in hdris}
     rng = np.random.default_rng(0)

@@ -15,7 +15,8 @@ common.load_package()
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import demo, extract, groom  # noqa: E402
-from hair_lookdev.addon.renderer import HairRenderer, beauty  # noqa: E402
+from hair_lookdev.addon.render.renderer import beauty  # noqa: E402
+from hair_lookdev.addon.render_setup import new_renderer  # noqa: E402
 from hair_lookdev.precompute import srbf  # noqa: E402
 from hair_lookdev.precompute.envmap import EnvMap  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
@@ -26,7 +27,7 @@ STRIDES = (1, 2, 4, 8)
 
 def main(quick=False):
     size, strands = (128, 5000) if quick else (512, 50000)
-    renderer = HairRenderer()
+    renderer = new_renderer()
     lights = srbf.fit_srbf_cached(EnvMap.from_file(demo.bundled_hdri("forest")), 40)[0]
     pos, offsets, radius = groom.head_groom(strands)
     points = int(np.diff(offsets)[0])

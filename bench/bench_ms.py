@@ -14,8 +14,8 @@ common.load_package()
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import extract, groom  # noqa: E402
-from hair_lookdev.addon.opacity_maps import ShadowSettings  # noqa: E402
-from hair_lookdev.addon.renderer import HairRenderer  # noqa: E402
+from hair_lookdev.addon.render.opacity_maps import ShadowSettings  # noqa: E402
+from hair_lookdev.addon.render_setup import new_renderer  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
 from hair_lookdev.precompute.srbf import SRBFLights  # noqa: E402
 from bench_render import fitted_lights  # noqa: E402
@@ -39,7 +39,7 @@ def main(quick=False):
     strand_counts = (10000,) if quick else (10000, 50000)
     light_counts = (10, 40) if quick else (10, 20, 40)
     shadow = ShadowSettings(size=256)
-    half, full = HairRenderer(shadow_settings=shadow), HairRenderer(shadow_settings=shadow, ms_half_rate=False)
+    half, full = new_renderer(shadow_settings=shadow), new_renderer(shadow_settings=shadow, ms_half_rate=False)
     proj = extract.perspective(np.radians(30.0), 1.0, 0.1, 10.0)
     vp, eye, pf = extract.view_from_matrices(extract.look_at((0.62, 0.62, 0.12), (0.0, 0.0, -0.06)), proj, size)
     view = (vp, eye, size, size, pf)

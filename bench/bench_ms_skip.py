@@ -14,7 +14,7 @@ import common
 common.load_package()
 
 from hair_lookdev.addon import demo, extract, groom  # noqa: E402
-from hair_lookdev.addon.renderer import HairRenderer  # noqa: E402
+from hair_lookdev.addon.render_setup import new_renderer  # noqa: E402
 from hair_lookdev.precompute import dual_scattering, srbf  # noqa: E402
 from hair_lookdev.precompute.envmap import EnvMap  # noqa: E402
 from hair_lookdev.precompute.params import LOBES, HairParams  # noqa: E402
@@ -26,7 +26,7 @@ DENSITIES = (0.0, 0.003, 0.01, 0.03, 0.1, 0.3, 0.7)
 
 def main(quick=False):
     size, strands = (96, 2000) if quick else (256, 10000)
-    renderer = HairRenderer()
+    renderer = new_renderer()
     pos, offsets, radius = groom.head_groom(strands)
     renderer.set_geometry(extract.hair_geometry(pos, offsets, radius))
     renderer.set_occluders(demo.sphere_triangles(groom.HEAD_RADIUS))

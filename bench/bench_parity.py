@@ -23,7 +23,7 @@ common.load_package()
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import cycles, demo, extract  # noqa: E402
-from hair_lookdev.addon.gpu_util import ensure_gpu_context  # noqa: E402
+from hair_lookdev.addon.render_setup import ensure_gpu_context  # noqa: E402
 from hair_lookdev.precompute import image_compare as compare, images, srbf  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
 

@@ -16,7 +16,7 @@ common.load_package()
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import extract, groom  # noqa: E402
-from hair_lookdev.addon.renderer import HairRenderer  # noqa: E402
+from hair_lookdev.addon.render_setup import new_renderer  # noqa: E402
 from hair_lookdev.precompute import srbf  # noqa: E402
 from hair_lookdev.precompute.envmap import EnvMap  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402
@@ -48,7 +48,7 @@ def frame_time(renderer, view, size, repeats):
 
 def main(quick=False):
     rng = np.random.default_rng(0)
-    renderer = HairRenderer()
+    renderer = new_renderer()
     proj = extract.perspective(np.radians(30.0), 1.0, 0.1, 10.0)
     camera = extract.look_at((0.62, 0.62, 0.12), (0.0, 0.0, -0.06))
 

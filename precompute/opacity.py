@@ -1,6 +1,6 @@
 """Numpy twin of the per-light deep opacity maps (docs/algorithm.md §6): map frames, layer ends, blur radii
 and the lookup of (optical depth tau_j, hair count n_j) at a point.  ``shaders/opacity.glsl`` and the
-opacity passes mirror these functions; the maps themselves are rasterised on the GPU (addon/opacity_maps.py).
+opacity passes mirror these functions; the maps themselves are rasterised on the GPU (addon/render/opacity_maps.py).
 
 Light j's map is an orthographic view along -xi_j of the groom's bounding sphere (centre c, radius R):
 x, y = (p - c) . (e1_j, e2_j) / R in [-1, 1], depth z = R - (p - c) . xi_j in [0, 2R] from the light-side

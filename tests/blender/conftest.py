@@ -3,8 +3,8 @@ already pointed Blender's user folders at a temporary directory)."""
 import bpy  # noqa: F401  (first import after the environment is set)
 import pytest
 
-from hair_lookdev.addon.gpu_util import ensure_gpu_context
-from hair_lookdev.addon.renderer import HairRenderer
+from hair_lookdev.addon.render_setup import ensure_gpu_context
+from hair_lookdev.addon.render.renderer import HairRenderer
 from hair_lookdev.precompute import tables
 
 
@@ -18,8 +18,9 @@ def renderer(tabs):
     return HairRenderer(tabs)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="session", autouse=True)
 def gpu_context():
+    """Every renderer a test builds needs the context (addon/render never creates it)."""
     ensure_gpu_context()
 
 

@@ -20,10 +20,11 @@ INSTALL = textwrap.dedent("""
     import importlib, numpy as np
     groom = importlib.import_module(name + ".addon.groom")
     extract = importlib.import_module(name + ".addon.extract")
-    renderer = importlib.import_module(name + ".addon.renderer")
+    renderer = importlib.import_module(name + ".addon.render.renderer")
+    setup = importlib.import_module(name + ".addon.render_setup")
     srbf = importlib.import_module(name + ".precompute.srbf")
     params = importlib.import_module(name + ".precompute.params")
-    r = renderer.HairRenderer()
+    r = setup.new_renderer()
     pos, off, rad = groom.straight_groom(50)
     r.set_geometry(extract.hair_geometry(pos, off, rad * 20))
     r.set_lighting(params.HairParams(), srbf.SRBFLights(np.array([[0.0, -1.0, 0.0]]), np.array([0.5]), np.ones((1, 3))))

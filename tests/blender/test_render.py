@@ -82,7 +82,7 @@ def test_each_strand_renders_with_its_own_parameters(clean_scene, renderer, tabs
 def test_a_groom_without_strand_parameters_uploads_geometry_only(clean_scene, renderer, monkeypatch):
     """No attribute sets a parameter: the vertices carry the 11 geometry floats only (not 27), and the
     frame equals the one drawn from the full vertex with the neutral values."""
-    from hair_lookdev.addon.renderer import HairGeometry
+    from hair_lookdev.addon.render.geometry import HairGeometry
     geom = extract.hair_geometry(*vertical_strands(np.linspace(-0.3, 0.3, 7), 0.02))
     assert not geom.strand_parameters
     vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 48)
@@ -265,7 +265,7 @@ def test_ten_million_points_are_refused_before_anything_is_read(clean_scene):
     """The GPU-memory estimate (two ribbon vertices per point, six indices per segment) is checked before
     the groom is read: 10M control points, 37M as drawn (4 a segment), is a clear refusal naming the
     size, the budget and the fix."""
-    from hair_lookdev.addon.renderer import GEOMETRY_BUDGET, GeometryTooLarge, geometry_bytes
+    from hair_lookdev.addon.render.geometry import GEOMETRY_BUDGET, GeometryTooLarge, geometry_bytes
     n_curves, points = 1_000_000, 10
     cv = bpy.data.hair_curves.new("Huge")
     cv.add_curves([points] * n_curves)
@@ -297,7 +297,7 @@ def test_a_non_finite_radius_is_drawn_at_hair_width_with_a_warning_a_zero_one_as
 def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer):
     """No elliptical strand in the frame (a = 1, no per-strand eccentricity): the shading variant has no
     eta*(phi_h) code; an eccentric look or one eccentric strand switches it on."""
-    from hair_lookdev.addon.renderer import ECCENTRIC_BIT
+    from hair_lookdev.addon.render.renderer import ECCENTRIC_BIT
     pos, offsets, radius = groom.straight_groom(50)
     round_fibres = extract.hair_geometry(pos, offsets, radius * 20)
     vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 16)
@@ -316,7 +316,7 @@ def test_thin_far_hair_draws_every_kth_strand_only_far_away(clean_scene, rendere
     """Thin Far Hair: at the demo distance every strand is drawn; at 3x it, where many strands share a
     pixel, every 4th strand counts four times: alpha and mean colour stay within a few percent of all
     strands (beauty over hair pixels)."""
-    from hair_lookdev.addon.renderer import beauty
+    from hair_lookdev.addon.render.renderer import beauty
     pos, offsets, radius = groom.head_groom(6000, points=8)
     renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="far")
     renderer.set_lighting(HairParams(sigma_a=(0.15, 0.25, 0.45)), LIGHTS, multiple=False, shadows=False)
@@ -372,7 +372,7 @@ def test_a_renderer_freed_with_its_shader_bound_does_not_blank_the_next(tabs, gp
     still bound one: a new renderer's pass then ran the freed program.  Without parking the context on a
     built-in shader this left 4 of 12 frames empty; now none."""
     import gc
-    from hair_lookdev.addon.renderer import HairRenderer
+    from hair_lookdev.addon.render.renderer import HairRenderer
     pos, offsets, radius = groom.straight_groom(100)
     geom = extract.hair_geometry(pos, offsets, radius * 20)
     lights = SRBFLights(np.array([[0.0, -0.6, 0.8]]), np.array([0.4]), np.ones((1, 3)))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import support
 
-from hair_lookdev.addon.gpu_util import ShaderCompileError, compile_shader
+from hair_lookdev.addon.render.gpu_util import ShaderCompileError, compile_shader
 from hair_lookdev.precompute import closed_form, dual_scattering, envmap, ground_truth, srbf
 from hair_lookdev.precompute.params import DEG, LOBES, HairParams
 from hair_lookdev.precompute.directional import DirectionalLights

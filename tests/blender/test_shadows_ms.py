@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hair_lookdev.addon import demo, extract, groom
-from hair_lookdev.addon.opacity_maps import ShadowSettings
-from hair_lookdev.addon.renderer import HairRenderer
+from hair_lookdev.addon.render.opacity_maps import ShadowSettings
+from hair_lookdev.addon.render.renderer import HairRenderer
 from hair_lookdev.precompute import dual_scattering, opacity
 from hair_lookdev.precompute.params import LOBES, HairParams
 from hair_lookdev.precompute.srbf import SRBFLights

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from hair_lookdev.addon import extract, groom
-from hair_lookdev.addon.opacity_maps import ShadowSettings
-from hair_lookdev.addon.renderer import OUTPUTS, HairRenderer
+from hair_lookdev.addon.render.opacity_maps import ShadowSettings
+from hair_lookdev.addon.render.renderer import OUTPUTS, HairRenderer
 from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.params import HairParams
 from hair_lookdev.precompute.srbf import SRBFLights

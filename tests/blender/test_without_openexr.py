@@ -17,7 +17,7 @@ import numpy as np
 import support
 import hair_lookdev
 from hair_lookdev.addon import batch, cli, groom
-from hair_lookdev.addon.renderer import HairRenderer
+from hair_lookdev.addon.render_setup import new_renderer
 from hair_lookdev.precompute import images
 
 bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -33,7 +33,7 @@ scene.camera = cam
 scene.world = support.world_with_hdri("courtyard")
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    renderer = HairRenderer()                  # tables baked (their EXR cache cannot be written)
+    renderer = new_renderer()                  # tables baked (their EXR cache cannot be written)
 assert any("OpenEXR" in str(w.message) for w in caught), [str(w.message) for w in caught]
 fit = batch.light_fitter(*batch.environment(scene, None))
 layers, _ = batch.render_frame(scene, cam, renderer, fit, (32, 32), 6)

@@ -15,7 +15,7 @@ import pytest
 import support
 from hair_lookdev.addon import extract, world_bake
 from hair_lookdev.addon.cycles import render_reference
-from hair_lookdev.addon.renderer import beauty
+from hair_lookdev.addon.render.renderer import beauty
 from hair_lookdev.precompute import envmap, srbf
 from hair_lookdev.precompute.params import HairParams
 
@@ -105,7 +105,7 @@ WORLDS = {"plain colour": plain_world, "mix shader 0.9": mix_shader_world, "add 
 
 def render_frame(tabs, lights, size=48):
     """Our image of a few vertical strands under ``lights``."""
-    from hair_lookdev.addon.renderer import HairRenderer
+    from hair_lookdev.addon.render.renderer import HairRenderer
     r = HairRenderer(tabs)
     z = np.linspace(-0.5, 0.5, 8, dtype=np.float32)
     pos = np.concatenate([np.stack([np.full(8, x), np.zeros(8), z], -1) for x in (-0.1, 0.0, 0.1)])

@@ -1,4 +1,5 @@
-"""The package layout rules of the design card: precompute never imports bpy, the manifest is valid."""
+"""The package layout rules of the design card: precompute never imports bpy, the renderer (addon/render)
+imports Blender's gpu module and precompute but never bpy or the rest of addon, the manifest is valid."""
 import ast
 import os
 import subprocess
@@ -30,6 +31,27 @@ def test_precompute_imports_only_numpy_and_openexr():
     for path in _python_files("precompute"):
         bad = set(_imports(path)) - allowed
         assert not bad, f"{os.path.relpath(path, ROOT)} imports {sorted(bad)}: precompute is numpy-only"
+
+
+def _relative_imports(path):
+    """(level, module) of every relative import of a file."""
+    tree = ast.parse(open(path, encoding="utf-8").read(), path)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            yield node.level, node.module or ""
+
+
+def test_render_imports_gpu_and_precompute_but_never_bpy():
+    """addon/render: the stdlib, numpy, Blender's gpu and gpu_extras, itself (``.x``) and precompute
+    (``...precompute``); not bpy, and not the bpy layer (``..x``, the rest of addon)."""
+    allowed = {"numpy", "gpu", "gpu_extras", "__future__"} | set(sys.stdlib_module_names)
+    for path in _python_files(os.path.join("addon", "render")):
+        name = os.path.relpath(path, ROOT)
+        bad = set(_imports(path)) - allowed
+        assert not bad, f"{name} imports {sorted(bad)}: the renderer never imports bpy"
+        for level, module in _relative_imports(path):
+            assert level == 1 or (level == 3 and module.split(".")[0] == "precompute"), \
+                f"{name} imports {'.' * level}{module}: only addon/render itself and precompute"
 
 
 def test_importing_precompute_loads_no_bpy():

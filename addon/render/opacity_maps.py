@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ..precompute import opacity
+from ...precompute import opacity
 
 OPACITY_TEXTURES = ("depth", "tau", "count", "mesh")    # the atlases, sampled as om_<name>
 BLURRED = ("tau", "count", "mesh")                      # the atlases the blur filters

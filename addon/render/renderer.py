@@ -12,38 +12,22 @@ is a buffer update and a redraw; geometry is uploaded once per groom change.
 """
 from __future__ import annotations
 
-import collections
 import dataclasses
 import hashlib
 import math
 
 import numpy as np
 
-from ..precompute import closed_form, dual_scattering, tables as tables_mod
-from ..precompute.params import LOBES
-from .gpu_util import compile_shader, ensure_gpu_context, read_rgba, rgba_texture, shader_source
+from ...precompute import closed_form, dual_scattering, tables as tables_mod
+from ...precompute.params import LOBES
+from .geometry import NO_GROOM, VERTEX_CORE, VERTEX_STRANDS, GroomSummary, HairGeometry
+from .gpu_util import compile_shader, read_rgba, require_context, rgba_texture, shader_source
 from .opacity_maps import OPACITY_TEXTURES, Bounds, OpacityMaps, OpacityPasses, ShadowSettings
-from .paths import user_cache
 
 MAX_LIGHTS = 128
-# The ribbon vertex (float32 components): the strand geometry, then the per-strand parameters, uploaded
-# only for a groom that has any (HairGeometry.strand_parameters); the others upload the 11 geometry floats
-VERTEX_CORE = (("a_pos", 3), ("a_tan", 3), ("a_nrm", 3), ("a_side", 1), ("a_radius", 1))
-VERTEX_STRANDS = (("a_sigma", 4), ("a_shift", 3), ("a_width", 3), ("a_optics", 2), ("a_scatter", 4))
-VERTEX_FLOATS = sum(n for _, n in VERTEX_CORE + VERTEX_STRANDS)        # the budget assumes the full format
 LOD_STRIDES = (4, 2)               # far hair: every k-th strand, k times its optical depth ("Thin Far Hair")
 LOD_STRANDS_PER_PIXEL = 8.0        # ... while k x this many strands (estimated) share a pixel (bench/results/lod.md)
 CLOSED_FORM_CONSTANTS = ("TT_WINDOW", "TT_KEPT_MIN")   # stated in closed_form.py, #defined for the shader
-GEOMETRY_BUDGET = 1 << 30           # bytes of vertex and index buffers one groom may take (about 4.5M points)
-
-
-def geometry_bytes(n_points, n_curves):
-    """GPU bytes of a groom: two ribbon vertices per point, two triangles (six int32) per segment."""
-    return 2 * n_points * VERTEX_FLOATS * 4 + 6 * max(n_points - n_curves, 0) * 4
-
-
-class GeometryTooLarge(ValueError):
-    """A groom whose buffers would exceed the geometry budget; checked before anything is read or uploaded."""
 LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
 MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT, DIRECTIONAL_BIT = 8, 16, 32, 64, 128   # SHADE_FLAGS bits
 ECCENTRIC_BIT = 1024                            # eta*(phi_h) of elliptical fibres; without it eta* = eta
@@ -70,49 +54,6 @@ struct HairUBO {{
 }};
 """
 UBO_FLOATS = 4 * (6 + 2 * MAX_LIGHTS)
-
-
-@dataclasses.dataclass
-class HairGeometry:
-    """Strands in world space: points (P, 3) with tangents, major axes, radii, per-point absorption
-    override (P, 4: rgb, weight 0 = use the global value), shift and width scales per lobe (P, 3 each:
-    R, TT, TRT), optics overrides (P, 2: IOR or 0, eccentricity or 0), scattering scales (P, 4: glint,
-    caustic width, d_f, d_b) and curve offsets (C + 1,)."""
-    positions: np.ndarray
-    tangents: np.ndarray
-    normals: np.ndarray
-    radius: np.ndarray
-    sigma: np.ndarray
-    shift: np.ndarray
-    width: np.ndarray
-    optics: np.ndarray
-    scatter: np.ndarray
-    offsets: np.ndarray
-
-    @property
-    def n_curves(self):
-        return len(self.offsets) - 1
-
-    @property
-    def strand_parameters(self) -> bool:
-        """Whether any point overrides or scales a parameter (else the renderer uploads geometry only)."""
-        return bool(np.any(self.sigma[:, 3] > 0.0) or np.any(self.shift != 1.0) or np.any(self.width != 1.0)
-                    or np.any(self.optics != 0.0) or np.any(self.scatter != 1.0))
-
-
-class GroomSummary(collections.namedtuple("GroomSummary", "least_sigma d_f_scale d_b_scale eccentric n_curves")):
-    """What the frame-level decisions need of a groom: its least absorption per channel among the
-    overridden strands (or None), largest d_f and d_b scales, whether a strand is elliptical, its curves."""
-
-    @classmethod
-    def of(cls, geom: HairGeometry) -> "GroomSummary":
-        overridden = geom.sigma[geom.sigma[:, 3] > 0.0, :3]
-        return cls(overridden.min(axis=0) if len(overridden) else None,
-                   *(float(geom.scatter[:, c].max(initial=1.0)) for c in (2, 3)),
-                   bool(np.any((geom.optics[:, 1] > 0.0) & (geom.optics[:, 1] < 1.0))), geom.n_curves)
-
-
-NO_GROOM = GroomSummary(None, 1.0, 1.0, False, 0)
 
 
 @dataclasses.dataclass
@@ -196,9 +137,9 @@ def beauty(images, gains=(1.0, 1.0, 1.0, 1.0)):
 class HairRenderer:
     """Offscreen deferred hair renderer (background or viewport GPU context)."""
 
-    def __init__(self, tabs=None, shadow_settings=ShadowSettings(), ms_half_rate=True, cull_fraction=0.0,
+    def __init__(self, tabs, shadow_settings=ShadowSettings(), ms_half_rate=True, cull_fraction=0.0,
                  segment_cap=8):
-        ensure_gpu_context()
+        require_context()
         import gpu
         needed = len(tables_mod.LAYOUT) + len(GBUFFER) + len(OPACITY) + 1
         if gpu.capabilities.max_textures_frag_get() < needed:
@@ -206,7 +147,7 @@ class HairRenderer:
                                f"shader; the hair shading pass needs {needed}: use a GPU/driver with more")
         self.counters = Counters()
         self.shadow_settings = shadow_settings.validated()
-        self._tables = tabs if tabs is not None else tables_mod.load_or_bake(user_cache())[0]
+        self._tables = tabs
         self._gbuffer_shaders = {strands: self._compile_ribbons(
             "hair G-buffer" + (" with strand parameters" if strands else ""), ("gbuffer_frag.glsl",),
             ("o_tangent", "o_normal", "o_shift", "o_sigma", "o_width", "o_position"), strands)

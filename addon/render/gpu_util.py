@@ -1,7 +1,8 @@
-"""Small gpu-module helpers: background GPU context, shader compilation with Blender's log, read-back.
+"""Small gpu-module helpers: the context check, shader compilation with Blender's log, read-back.
 
-docs/platform.md §2: in background mode the gpu module needs one tiny Workbench render first; compile
-errors raise a bare exception while the log goes to stdout or stderr, so both are captured here.
+docs/platform.md §2: in background mode the gpu module needs one tiny Workbench render first (the bpy
+layer does it: ``addon/gpu_context.py``); compile errors raise a bare exception while the log goes to
+stdout or stderr, so both are captured here.
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import tempfile
 
 import numpy as np
 
-SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "shaders")
+SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shaders")
 
 
 class ShaderCompileError(RuntimeError):
@@ -22,30 +23,15 @@ class ShaderCompileError(RuntimeError):
         self.log = log
 
 
-def ensure_gpu_context() -> None:
-    """Create the GPU context in background mode (a no-op where one exists)."""
-    import bpy
+def require_context() -> None:
+    """Raise unless a GPU context exists (in background mode the bpy layer creates one first:
+    ``addon.gpu_context.ensure_gpu_context``, docs/platform.md §2.1)."""
     import gpu
     try:
         gpu.types.Buffer('FLOAT', 1)
-        return
     except SystemError:
-        pass
-    scene = bpy.data.scenes.new("_hair_lookdev_gpu_init")
-    camera = bpy.data.objects.new("_hair_lookdev_gpu_init", bpy.data.cameras.new("_hair_lookdev_gpu_init"))
-    try:
-        scene.collection.objects.link(camera)
-        scene.camera = camera
-        scene.render.engine = 'BLENDER_WORKBENCH'
-        scene.render.resolution_x = scene.render.resolution_y = 8
-        scene.render.resolution_percentage = 100
-        with bpy.context.temp_override(scene=scene):
-            bpy.ops.render.render(scene=scene.name)
-    finally:
-        cam_data = camera.data
-        bpy.data.objects.remove(camera)
-        bpy.data.cameras.remove(cam_data)
-        bpy.data.scenes.remove(scene)
+        raise RuntimeError("no GPU context: call addon.gpu_context.ensure_gpu_context() before building a "
+                           "renderer in background mode") from None
 
 
 def shader_source(*names: str) -> str:
