@@ -27,7 +27,8 @@ from ..precompute.cache import atomic_path
 from . import extract
 from .paths import user_cache
 from .render.opacity_maps import ShadowSettings
-from .render.renderer import OUTPUTS, beauty
+from .render.composite import beauty
+from .render.shading import OUTPUTS
 from .render_setup import new_renderer
 
 FRAME_RANGE = re.compile(r"\s*(-?\d+)\s*(?:-\s*(-?\d+)\s*)?")

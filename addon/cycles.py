@@ -101,7 +101,7 @@ def our_stages(hair, camera, occluders, prm, lights, size, tabs=None):
     then everything) of the hair object under ``lights`` seen by ``camera`` at size x size, and the mask
     of the pixels whose nearest strand covers at least half the pixel (where the stages are compared)."""
     from . import extract
-    from .render.renderer import beauty
+    from .render.composite import beauty
     from .render_setup import new_renderer
     r = new_renderer(tabs)
     r.set_geometry(extract.hair_from_object(hair, bpy.context.evaluated_depsgraph_get()))

@@ -18,7 +18,8 @@ from ..precompute import images, srbf, tables
 from ..precompute.cache import write_bytes_atomic
 from ..precompute.params import HairParams
 from . import extract, groom
-from .render.renderer import OUTPUTS, beauty
+from .render.composite import beauty
+from .render.shading import OUTPUTS
 from .render_setup import new_renderer
 
 BACKGROUND = 0.05                       # linear grey behind the hair in the PNGs

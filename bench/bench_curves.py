@@ -20,7 +20,7 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import cycles, demo, extract  # noqa: E402
-from hair_lookdev.addon.render.renderer import beauty  # noqa: E402
+from hair_lookdev.addon.render.composite import beauty  # noqa: E402
 from hair_lookdev.addon.render_setup import ensure_gpu_context, new_renderer  # noqa: E402
 from hair_lookdev.precompute import image_compare as compare, srbf  # noqa: E402
 from hair_lookdev.precompute.params import HairParams  # noqa: E402

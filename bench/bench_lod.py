@@ -15,7 +15,7 @@ common.load_package()
 import numpy as np  # noqa: E402
 
 from hair_lookdev.addon import demo, extract, groom  # noqa: E402
-from hair_lookdev.addon.render.renderer import beauty  # noqa: E402
+from hair_lookdev.addon.render.composite import beauty  # noqa: E402
 from hair_lookdev.addon.render_setup import new_renderer  # noqa: E402
 from hair_lookdev.precompute import srbf  # noqa: E402
 from hair_lookdev.precompute.envmap import EnvMap  # noqa: E402

@@ -1,7 +1,7 @@
 /* G-buffer pass: tangent, major axis, per-lobe shift and width scales, absorption override and IOR,
  * world position (for the view and the opacity-map lookups); the scattering scales ride in the w
  * channels: 1 + d_b on the tangent (> 0 marks hair), glint on the axis, caustic width on the shifts,
- * eccentricity on the widths, d_f on the position (the layout: GBUFFER in addon/render/renderer.py).  A groom
+ * eccentricity on the widths, d_f on the position (the layout: GBUFFER in addon/render/gbuffer.py).  A groom
  * without per-strand parameters writes the values that change nothing (addon/extract.py). */
 void main()
 {

@@ -88,11 +88,11 @@ def test_a_groom_without_strand_parameters_uploads_geometry_only(clean_scene, re
     vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 48)
     renderer.set_lighting(HairParams(), LIGHTS)
     renderer.set_geometry(geom, key="plain")
-    assert renderer._strand_formats["plain"] is False
+    assert renderer._grooms["plain"].strands is False
     compact = renderer.render(vp, eye, 48, 48, pf, key="plain")
     monkeypatch.setattr(HairGeometry, "strand_parameters", property(lambda self: True))
     renderer.set_geometry(geom, key="plain")
-    assert renderer._strand_formats["plain"] is True
+    assert renderer._grooms["plain"].strands is True
     full = renderer.render(vp, eye, 48, 48, pf, key="plain")
     renderer.drop_geometry("plain")
     assert compact["TT"][..., 3].max() > 0.9
@@ -297,7 +297,7 @@ def test_a_non_finite_radius_is_drawn_at_hair_width_with_a_warning_a_zero_one_as
 def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer):
     """No elliptical strand in the frame (a = 1, no per-strand eccentricity): the shading variant has no
     eta*(phi_h) code; an eccentric look or one eccentric strand switches it on."""
-    from hair_lookdev.addon.render.renderer import ECCENTRIC_BIT
+    from hair_lookdev.addon.render.shading import ECCENTRIC_BIT
     pos, offsets, radius = groom.straight_groom(50)
     round_fibres = extract.hair_geometry(pos, offsets, radius * 20)
     vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 16)
@@ -316,7 +316,7 @@ def test_thin_far_hair_draws_every_kth_strand_only_far_away(clean_scene, rendere
     """Thin Far Hair: at the demo distance every strand is drawn; at 3x it, where many strands share a
     pixel, every 4th strand counts four times: alpha and mean colour stay within a few percent of all
     strands (beauty over hair pixels)."""
-    from hair_lookdev.addon.render.renderer import beauty
+    from hair_lookdev.addon.render.composite import beauty
     pos, offsets, radius = groom.head_groom(6000, points=8)
     renderer.set_geometry(extract.hair_geometry(pos, offsets, radius), key="far")
     renderer.set_lighting(HairParams(sigma_a=(0.15, 0.25, 0.45)), LIGHTS, multiple=False, shadows=False)
@@ -384,7 +384,7 @@ def test_a_renderer_freed_with_its_shader_bound_does_not_blank_the_next(tabs, gp
         old.set_geometry(geom)
         old.set_lighting(HairParams(), lights, multiple=False, shadows=False)
         old.render(view[0], view[1], 32, 32, view[2])
-        old._gbuffer_shaders[False].bind()            # what an interrupted frame or another caller leaves
+        old._geometry_passes.gbuffer[False].bind()          # what an interrupted frame or another caller leaves
         del old
         gc.collect()
         new = HairRenderer(tabs)

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 import support
+from render_support import shade_gbuffer
 
 from hair_lookdev.addon.render.gpu_util import ShaderCompileError, compile_shader
 from hair_lookdev.precompute import closed_form, dual_scattering, envmap, ground_truth, srbf
@@ -57,7 +58,7 @@ def test_glsl_matches_numpy_twin(renderer, tabs, variant):
                         rng.uniform(0.1, 3.0, (n, 3)).astype(np.float32))
     prm = HairParams(**variant)
     renderer.set_lighting(prm, lights)
-    images = renderer.shade_gbuffer(u, v, wo)
+    images = shade_gbuffer(renderer, u, v, wo)
     twin = closed_form.shade(prm, tabs, lights, *(a.reshape(-1, 3) for a in (u, v, wo)))
     worst = compare(images, twin)
     print(f"\n{variant}: GLSL vs numpy twin max rel " + "  ".join(f"{t} {e:.1e}" for t, e in worst.items()))
@@ -77,7 +78,7 @@ def test_directional_lights_in_chunks_match_numpy_twin(renderer, tabs):
     with pytest.raises(ValueError, match="at most 128 SRBF lights"):
         renderer.set_lighting(prm, lights)
     renderer.set_lighting(prm, lights, multiple=False, shadows=False)
-    images = renderer.shade_gbuffer(u, v, wo)
+    images = shade_gbuffer(renderer, u, v, wo)
     twin = closed_form.shade(prm, tabs, lights, *(a.reshape(-1, 3) for a in (u, v, wo)))
     worst = compare(images, twin)
     print("\ndirectional, 3 chunks: GLSL vs numpy twin max rel " + "  ".join(f"{t} {e:.1e}" for t, e in worst.items()))
@@ -97,7 +98,7 @@ def test_quality_segment_caps_match_numpy_twin(renderer, tabs, cap):
     renderer.set_lighting(HairParams(), lights, multiple=False, shadows=False)
     renderer.segment_cap = cap
     try:
-        images = renderer.shade_gbuffer(u, v, wo)
+        images = shade_gbuffer(renderer, u, v, wo)
     finally:
         renderer.segment_cap = 8
     flat = [a.reshape(-1, 3) for a in (u, v, wo)]
@@ -125,7 +126,7 @@ def test_per_pixel_absorption_override(renderer, tabs):
                         np.array([0.4], np.float32), np.ones((1, 3), np.float32))
     prm = HairParams()
     renderer.set_lighting(prm, lights)
-    images = renderer.shade_gbuffer(u, v, wo, sigma)
+    images = shade_gbuffer(renderer, u, v, wo, sigma)
     for t in ("TT", "TRT"):
         got = images[t][..., :3].reshape(-1, 3)
         for i in range(0, h * w, 13):
@@ -157,7 +158,7 @@ def test_per_pixel_strand_parameters(renderer, tabs):
     renderer.set_lighting(prm, lights, multiple=True, shadows=False)
     renderer.ms_half_rate = False
     try:
-        images = renderer.shade_gbuffer(u, v, wo, shift=shift, width=width, optics=optics, scatter=scatter)
+        images = shade_gbuffer(renderer, u, v, wo, shift=shift, width=width, optics=optics, scatter=scatter)
     finally:
         renderer.ms_half_rate = True
     for i in range(0, h * w, 7):
@@ -192,7 +193,7 @@ def test_glsl_under_hdris_approaches_ground_truth(renderer, groom_frames, name):
     for n in (10, 20, 40):
         lights, _ = srbf.fit_srbf_cached(env, n)
         renderer.set_lighting(HairParams(), lights)
-        images = renderer.shade_gbuffer(*(a.reshape(6, 8, 3) for a in (u, v, wo)))
+        images = shade_gbuffer(renderer, *(a.reshape(6, 8, 3) for a in (u, v, wo)))
         got = sum(images[t][..., :3] for t in LOBES).reshape(-1, 3)
         errors[n] = float(np.sqrt(np.sum((got - ref) ** 2) / np.sum(ref ** 2)))
     print(f"\n{name}: GLSL vs ground truth rel RMSE " + "  ".join(f"N={n} {e:.3f}" for n, e in errors.items()))

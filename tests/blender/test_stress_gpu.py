@@ -9,10 +9,12 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from render_support import shade_gbuffer
 
 from hair_lookdev.addon import extract, groom
 from hair_lookdev.addon.render.opacity_maps import ShadowSettings
-from hair_lookdev.addon.render.renderer import OUTPUTS, HairRenderer
+from hair_lookdev.addon.render.renderer import HairRenderer
+from hair_lookdev.addon.render.shading import OUTPUTS
 from hair_lookdev.precompute.directional import DirectionalLights
 from hair_lookdev.precompute.params import HairParams
 from hair_lookdev.precompute.srbf import SRBFLights
@@ -59,7 +61,7 @@ def run_gpu_sweep(renderer, draws, h=200, w=256, seed=3):
         renderer.set_lighting(prm, points if directional else lights, multiple=not directional,
                               shadows=not directional)
         u, v, wo, strands = stress_gbuffer(rng, h, w, axes)
-        images = renderer.shade_gbuffer(u, v, wo, **strands)
+        images = shade_gbuffer(renderer, u, v, wo, **strands)
         for name in OUTPUTS:
             x = images[name][..., :3]
             bad = ~np.isfinite(x) | (x < 0.0)
@@ -119,7 +121,7 @@ def soak(tabs, params, grooms, environments):
     memory = tracemalloc.get_traced_memory()[0] - memory0
     tracemalloc.stop()
     tenth = max(1, params // 10)
-    gpu_objects = len(r._batches) + len(r._maps) + len(r._targets) + len(r._variants)
+    gpu_objects = len(r._grooms) + len(r._maps) + len(r._targets) + len(r._shading.variants)
     return growth, memory, statistics.median(times[:tenth]), statistics.median(times[-tenth:]), gpu_objects
 
 

@@ -135,7 +135,7 @@ def test_switching_the_look_off_frees_the_objects_buffers(lookdev_scene):
     hair.hair_look.enabled = False
     draw(scene, True)
     assert hair.name not in viewport.STATE.geometry
-    assert hair.name not in viewport.STATE.renderer._batches
+    assert hair.name not in viewport.STATE.renderer._grooms
 
 
 def test_studio_light_environment_matches_the_same_hdri_as_world(lookdev_scene):
@@ -160,9 +160,9 @@ def test_studio_light_environment_matches_the_same_hdri_as_world(lookdev_scene):
 def break_shading(monkeypatch):
     """shade_frag.glsl calling an undefined function from now on (a real GLSL compile failure); returns
     the real source reader."""
-    from hair_lookdev.addon.render import renderer as renderer_mod
-    real = renderer_mod.shader_source
-    monkeypatch.setattr(renderer_mod, "shader_source",
+    from hair_lookdev.addon.render import shaders as shaders_mod
+    real = shaders_mod.shader_source
+    monkeypatch.setattr(shaders_mod, "shader_source",
                         lambda *names: real(*names) + ("\nvoid broken() { undefined_symbol_q(); }\n"
                                                        if "shade_frag.glsl" in names else ""))
     return real
@@ -182,14 +182,14 @@ def assert_handed_back(hair):
 def test_a_shader_that_fails_to_compile_while_preparing_hands_the_hair_back(lookdev_scene, monkeypatch):
     """The renderer's shaders compile in the preparation: a failure there stops it with the log on the
     panel and the hair handed back; with the shader fixed the look draws again."""
-    from hair_lookdev.addon.render import renderer as renderer_mod
+    from hair_lookdev.addon.render import shaders as shaders_mod
     scene, hair = lookdev_scene
     hair.display_type = 'WIRE'
     real = break_shading(monkeypatch)
     hair.hair_look.enabled = True
     prepare()
     assert_handed_back(hair)
-    monkeypatch.setattr(renderer_mod, "shader_source", real)
+    monkeypatch.setattr(shaders_mod, "shader_source", real)
     hair.hair_look.enabled = True
     prepare()
     ok = []

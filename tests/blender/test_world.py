@@ -15,7 +15,7 @@ import pytest
 import support
 from hair_lookdev.addon import extract, world_bake
 from hair_lookdev.addon.cycles import render_reference
-from hair_lookdev.addon.render.renderer import beauty
+from hair_lookdev.addon.render.composite import beauty
 from hair_lookdev.precompute import envmap, srbf
 from hair_lookdev.precompute.params import HairParams
 
