@@ -4,9 +4,11 @@
 The fit is deterministic numpy (no scipy), in linear radiance under solid-angle weights:
 1. compact bright sources (suns, lamps) found on the 128x64 fit grid are peeled off and each gets
    its own lobe(s), fitted at full resolution with box-filtered texels (sharp suns);
-2. the rest of the map (the sources clipped at the level τ) is fitted on the fit grid by
-   matching-pursuit peel-off, then variable projection: Adam on the axes and log-widths with the
-   amplitudes re-solved by Lawson–Hanson NNLS at every step, then a final NNLS.
+2. the rest of the map (the sources clipped at the level τ) is fitted on the fit grid as a hair
+   sees it (blurred by an SRBF of bandwidth SEEN_WIDTH, docs/fitting.md) by matching-pursuit
+   peel-off, then variable projection: Adam on the axes and log-widths with the amplitudes
+   re-solved by Lawson–Hanson NNLS at every step, then a final NNLS; its lobes are then sharpened
+   by the blur's bandwidth.
 Every part keeps its own power (a penalty on ∫fit - ∫map), so an under-resolved source cannot
 pull the light of the sky into itself.  The returned light count may be smaller than requested:
 the weakest lobes are dropped while their combined power stays below ``drop_fraction`` (§4.5
@@ -26,10 +28,11 @@ import numpy as np
 
 from . import cache as _cache
 from .envmap import (REC709_LUMA, EnvMap, direction_to_uv, resample_columns, resample_rows,
-                     texel_solid_angles)
+                     texel_directions, texel_solid_angles)
 
-FIT_VERSION = 1
+FIT_VERSION = 2
 LAMBDA_MAX = 1.5
+SEEN_WIDTH = 0.13            # the bandwidth through which the fit sees the map (docs/fitting.md §2)
 MAX_LIGHTS = 128
 N_WIDTH_CANDIDATES = 10
 POWER_PENALTY = 1e4          # weight of the power penalty relative to the Gram trace
@@ -149,6 +152,24 @@ class SRBFLights:
         out = dataclasses.replace(self, axes=axes, lam=lam, amp=self.amplitudes(power, lam))
         return out[alive], int((~alive).sum())
 
+    def directional_samples(self, grid=(64, 128), narrow=0.15, order=5):
+        """The lights as directional lights (dirs (K, 3), RGB power (K, 3)) for the exact model
+        (ground_truth.directional_reference; docs/fitting.md §4): lights of bandwidth >= ``narrow`` as
+        their radiance on the texel centres of ``grid`` times the texel solid angles, narrower ones by an
+        order x order Gauss-Hermite rule in their tangent plane carrying their exact power."""
+        wide = self.lam >= narrow
+        dirs = texel_directions(*grid).reshape(-1, 3)
+        out = [(dirs, self[wide].radiance(dirs) * texel_solid_angles(*grid).reshape(-1, 1))]
+        t, wt = np.polynomial.hermite.hermgauss(order)
+        share = (wt[:, None] * wt[None, :]).reshape(-1, 1) / wt.sum() ** 2
+        for j in np.flatnonzero(~wide):
+            xi = self.axes[j]
+            e1 = _unit(np.cross(xi, [0.0, 0.0, 1.0] if abs(xi[2]) < 0.9 else [1.0, 0.0, 0.0]))
+            p = xi + self.lam[j] * (t[:, None, None] * e1 + t[None, :, None] * np.cross(xi, e1))
+            out.append((p.reshape(-1, 3) / np.linalg.norm(p, axis=-1).reshape(-1, 1),
+                        share * self.light_power()[j]))
+        return np.concatenate([d for d, _ in out]), np.concatenate([w for _, w in out])
+
     def radiance(self, dirs) -> np.ndarray:
         """Σ_j c_j G(ω; ξ_j, λ_j) for directions (..., 3) -> (..., 3), evaluated in chunks."""
         dirs = np.asarray(dirs)
@@ -165,7 +186,9 @@ NO_LIGHTS = SRBFLights(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)))
 @dataclasses.dataclass(frozen=True)
 class FitReport:
     """Fit quality on the fit grid (§4.5 step 6): solid-angle weighted relative L2 of the radiance,
-    log(1+L) RMSE, power ratio Σc∫G / ∫L dω (RGB summed), wall-clock seconds of the call."""
+    log(1+L) RMSE, power ratio Σc∫G / ∫L dω (RGB summed), wall-clock seconds of the call, and
+    ``seen_l2``, the relative L2 of map and fit as a hair sees them (both blurred by SEEN_WIDTH): the
+    estimate of the hair image's error that the target of fit_srbf_to_error reads (docs/fitting.md §3)."""
     n_requested: int
     n_lights: int
     rel_l2: float
@@ -174,6 +197,7 @@ class FitReport:
     seconds: float
     cache_hit: bool
     grid: tuple
+    seen_l2: float
 
 
 # ---------------------------------------------------------------- NNLS (Lawson–Hanson) §4.5 steps 3, 5
@@ -325,10 +349,10 @@ class _Atoms:
     """Every texel-centre lobe of the fit grid at each candidate width, correlated with a residual
     by FFT along the rows: G between texel centres depends on (row, row', Δcolumn) only (§4.4)."""
 
-    def __init__(self, grid):
+    def __init__(self, grid, lam_lo):
         h, w = grid
         self.grid = grid
-        self.widths = np.geomspace(math.pi / h, LAMBDA_MAX, N_WIDTH_CANDIDATES)
+        self.widths = np.geomspace(lam_lo, LAMBDA_MAX, N_WIDTH_CANDIDATES)
         theta = np.pi * (np.arange(h) + 0.5) / h
         cos_dphi = np.cos(2.0 * np.pi * np.arange(w) / w)
         dot = (np.sin(theta)[:, None, None] * np.sin(theta)[None, :, None] * cos_dphi
@@ -351,8 +375,8 @@ class _Atoms:
 
 
 @functools.lru_cache(maxsize=1)
-def _atoms(grid) -> _Atoms:
-    return _Atoms(grid)
+def _atoms(grid, lam_lo) -> _Atoms:
+    return _Atoms(grid, lam_lo)
 
 
 def _float32_flushed(x):
@@ -638,12 +662,53 @@ def _strongest_first(parts) -> SRBFLights:
 
 def _report(t: _Target, F, lights: SRBFLights, n_requested, grid, seconds) -> FitReport:
     """Solid-angle weighted rel. L2, log(1+L) RMSE and power ratio of the fitted radiance F on the
-    fit grid (§4.5 step 6)."""
+    fit grid (§4.5 step 6), and the rel. L2 as the hair sees map and fit (docs/fitting.md §3)."""
     rel = math.sqrt(t.energy(t.L - F) / t.energy(t.L))
     dlog = np.log1p(t.L) - np.log1p(np.maximum(F, 0.0))
     log_rmse = math.sqrt(t.energy(dlog) / (3.0 * t.w.sum()))
     ratio = float(lights.power().sum() / t.power.sum())
-    return FitReport(n_requested, len(lights), rel, log_rmse, ratio, seconds, False, grid)
+    seen_map = seen(t.L, grid, SEEN_WIDTH)
+    seen_rel = math.sqrt(t.energy(seen_map - seen(F, grid, SEEN_WIDTH)) / t.energy(seen_map))
+    return FitReport(n_requested, len(lights), rel, log_rmse, ratio, seconds, False, grid, seen_rel)
+
+
+# ---------------------------------------------------------------- the map as the hair sees it (docs/fitting.md)
+
+@functools.lru_cache(maxsize=4)
+def _blur_kernel(grid, lam):
+    """rfft along the columns of the SRBF kernel G(d_p; d_q, lam) between fit-grid texel centres (it depends
+    on (row, row', Δcolumn) only, §4.4), the texel solid angles, and the power a texel of each row spreads
+    (Σ_p Δω_p G_pq), so that the blur below keeps ∫L dω exactly."""
+    h, w = grid
+    theta = np.pi * (np.arange(h) + 0.5) / h
+    cos_dphi = np.cos(2.0 * np.pi * np.arange(w) / w)
+    dot = (np.sin(theta)[:, None, None] * np.sin(theta)[None, :, None] * cos_dphi
+           + (np.cos(theta)[:, None] * np.cos(theta)[None, :])[:, :, None])
+    K = np.exp(-np.maximum(2.0 - 2.0 * dot, 0.0) / (lam * lam))
+    omega = texel_solid_angles(h, w)[:, 0]
+    return np.fft.rfft(K, axis=-1), omega, np.einsum("rsc,r->s", K, omega)
+
+
+def seen(L, grid, lam):
+    """Fit-grid radiance L (h*w, 3) as a hair lobe of bandwidth lam sees it: each texel's power spread by
+    the normalised SRBF G(·; d_q, lam) (docs/fitting.md §2), so ∫ seen dω = ∫ L dω; lam = 0: L itself."""
+    if lam <= 0.0:
+        return L
+    h, w = grid
+    K_hat, omega, spread = _blur_kernel(grid, float(lam))
+    X_hat = np.fft.rfft(L.reshape(h, w, -1) * (omega / spread)[:, None, None], axis=1)
+    out = np.fft.irfft(np.einsum("rsf,sfc->rfc", K_hat, X_hat), n=w, axis=1).reshape(L.shape)
+    return np.maximum(out, 0.0)                 # round-off only: the kernel is positive
+
+
+def _sharpened(lights: SRBFLights, lam, lam_lo, power) -> SRBFLights:
+    """The lights whose blur by an SRBF of bandwidth lam is ``lights``: λ² - lam² (the bandwidths of two
+    convolved SRBFs add in square, docs/fitting.md §2), at least lam_lo, each light's power kept, the
+    set scaled to carry ``power`` exactly."""
+    if lam <= 0.0 or len(lights) == 0:
+        return lights
+    sharp = np.sqrt(np.maximum(lights.lam ** 2 - lam * lam, lam_lo * lam_lo))
+    return _with_power(SRBFLights(lights.axes, sharp, SRBFLights.amplitudes(lights.light_power(), sharp)), power)
 
 
 # ---------------------------------------------------------------- public fit entry points
@@ -656,7 +721,7 @@ def _as_envmap(envmap) -> EnvMap:
     return EnvMap.from_array(envmap)
 
 
-def _check_settings(n_lights, fit_height, iterations, drop_fraction):
+def _check_settings(n_lights, fit_height, iterations, drop_fraction, seen_width):
     if not (isinstance(n_lights, (int, np.integer)) and 1 <= n_lights <= MAX_LIGHTS):
         raise FitError(f"n_lights={n_lights!r}: ask for an integer number of SRBF lights in "
                        f"[1, {MAX_LIGHTS}]")
@@ -666,10 +731,12 @@ def _check_settings(n_lights, fit_height, iterations, drop_fraction):
         raise FitError(f"iterations={iterations!r}: use a non-negative integer")
     if not 0.0 <= drop_fraction < 0.1:
         raise FitError(f"drop_fraction={drop_fraction!r}: use a power fraction in [0, 0.1)")
+    if not 0.0 <= seen_width <= 0.5:
+        raise FitError(f"seen_width={seen_width!r}: use an SRBF bandwidth in [0, 0.5] (0: the map itself)")
 
 
 def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 100,
-             drop_fraction: float = 0.005):
+             drop_fraction: float = 0.005, seen_width: float = SEEN_WIDTH):
     """Fit N SRBF lights to an environment (EnvMap, (H, W, 3|4) array, or EXR path) (§4.5).
 
     -> (SRBFLights strongest first, FitReport).  The map is resampled area-correctly to
@@ -679,11 +746,14 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
     full resolution; the rest of the map (sources clipped at τ) gets the other lobes on the fit
     grid.  Every part is fitted in linear radiance with its own power preserved, so an
     under-resolved source cannot pull the light of the sky or of other sources into itself.
+    The rest of the map is fitted as a hair sees it (docs/fitting.md): blurred by an SRBF of
+    bandwidth ``seen_width``, with lobes at least that wide, which are then sharpened by it
+    (λ² - seen_width², at least λmin); seen_width = 0 fits the map itself.
     len(lights) <= n_lights: negligible lobes are dropped.  The report is computed on the fit
     grid, with the source lobes area-averaged from full resolution.
     """
     t0 = time.perf_counter()
-    _check_settings(n_lights, fit_height, iterations, drop_fraction)
+    _check_settings(n_lights, fit_height, iterations, drop_fraction, seen_width)
     env = _as_envmap(envmap)
     grid, n = (fit_height, 2 * fit_height), int(n_lights)
     t = _Target.of(env if env.shape == grid else env.downsample(*grid))
@@ -695,8 +765,11 @@ def fit_srbf(envmap, n_lights: int, *, fit_height: int = 64, iterations: int = 1
              for src, g in zip(sources, groups)]
     base = _Target.with_radiance(t.D, t.w, np.maximum(
         t.L - _window_to_grid(sources, [s.target.L for s in sources], env.shape, grid), 0.0))
-    rest = _fit_part(base, _atoms(grid), n - sum(len(p) for p in peaks), iterations,
-                     drop_fraction * float(t.power.sum()))
+    lam_lo = math.pi / fit_height
+    blurred = _Target.with_radiance(t.D, t.w, seen(base.L, grid, seen_width))
+    rest = _fit_part(blurred, _atoms(grid, math.hypot(lam_lo, seen_width)), n - sum(len(p) for p in peaks),
+                     iterations, drop_fraction * float(t.power.sum()))
+    rest = _sharpened(rest, seen_width, lam_lo, base.power)
     lights = _strongest_first(peaks + [rest])
     if len(rest) == 0:          # the rest of the map was negligible: its power goes to the sources'
         lights = _with_power(lights, t.power)
@@ -759,7 +832,8 @@ FIT_LADDER = (8, 16, 32, 64)       # light counts tried, in order, by fit_srbf_t
 
 
 def fit_srbf_to_error(envmap, target: float, max_lights: int, cache=None, **settings):
-    """The smallest fit of FIT_LADDER (then ``max_lights``) whose relative L2 error is at most ``target``;
+    """The smallest fit of FIT_LADDER (then ``max_lights``) whose error as the hair sees it
+    (FitReport.seen_l2, the estimate of the image's error, docs/fitting.md §3) is at most ``target``;
     the ``max_lights`` fit when none reaches it, or when target is 0 (a fixed light count).  Each fit goes
     through the cache; the report's seconds cover every fit tried.  -> (SRBFLights, FitReport)."""
     if not (isinstance(target, (int, float)) and 0.0 <= target):
@@ -768,12 +842,12 @@ def fit_srbf_to_error(envmap, target: float, max_lights: int, cache=None, **sett
     counts = [n for n in FIT_LADDER if n < max_lights and target > 0.0] + [max_lights]
     for n in counts:
         lights, report = fit_srbf_cached(envmap, n, cache, **settings)
-        if report.rel_l2 <= target:
+        if report.seen_l2 <= target:
             break
     return lights, dataclasses.replace(report, seconds=time.perf_counter() - t0)
 
 
-_REPORT_FLOATS = ("rel_l2", "log_rmse", "power_ratio", "seconds")
+_REPORT_FLOATS = ("rel_l2", "log_rmse", "power_ratio", "seconds", "seen_l2")
 
 
 def _write_cache(path, key, lights: SRBFLights, report: FitReport):
@@ -798,8 +872,8 @@ def _read_cache(path, key):
             if axes.shape != (n, 3) or amp.shape != (n, 3) or not (
                     np.isfinite(axes).all() and np.isfinite(lam).all() and np.isfinite(amp).all()):
                 return None
-            report = FitReport(int(z["n_requested"]), n, *(float(z[k]) for k in _REPORT_FLOATS),
-                               False, tuple(int(g) for g in z["grid"]))
+            report = FitReport(int(z["n_requested"]), n, cache_hit=False, grid=tuple(int(g) for g in z["grid"]),
+                               **{k: float(z[k]) for k in _REPORT_FLOATS})
     except Exception:                          # truncated zip, bad pickle-free arrays, missing keys
         return None
     return SRBFLights(axes, lam, amp), report

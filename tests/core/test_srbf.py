@@ -121,18 +121,21 @@ def test_nnls_matches_scipy(seed):
 
 # ---------------------------------------------------------------- synthetic recovery
 
-def test_synthetic_recovery():
-    """A map made of K known SGs is fitted back with K lobes (docs/validation.md §6)."""
+@pytest.mark.parametrize("seen_width, tol", [(0.0, 1e-3), (srbf.SEEN_WIDTH, 3e-3)])
+def test_synthetic_recovery(seen_width, tol):
+    """A map made of K known SGs is fitted back with K lobes (docs/validation.md §6): exactly by the map's
+    own objective, within the SRBF convolution's approximation when fitted as the hair sees it
+    (docs/fitting.md §2: blurred, then sharpened)."""
     axes = _unit(np.array([[0.3, 0.2, 0.93], [-0.7, 0.6, 0.2], [0.5, -0.8, -0.3],
                            [-0.2, -0.3, -0.93]]))
     lam = np.array([0.25, 0.4, 0.6, 0.3])
-    amp = RNG.uniform(1.0, 3.0, (4, 3))
+    amp = np.random.default_rng(11).uniform(1.0, 3.0, (4, 3))
     img = SRBFLights(axes, lam, amp).radiance(envmap.texel_directions(64, 128))
-    lights, report = srbf.fit_srbf(img, 4, iterations=200)
-    assert len(lights) == 4 and report.rel_l2 < 1e-3
+    lights, report = srbf.fit_srbf(img, 4, iterations=200, seen_width=seen_width)
+    assert len(lights) == 4 and report.rel_l2 < tol and report.seen_l2 < tol
     for a in axes:
         assert np.degrees(np.arccos(min(1.0, (lights.axes @ a).max()))) < 0.5
-    assert np.allclose(np.sort(lights.lam), np.sort(lam), rtol=1e-3)
+    assert np.allclose(np.sort(lights.lam), np.sort(lam), rtol=tol)
     assert report.power_ratio == pytest.approx(1.0, abs=1e-3)
 
 
@@ -281,6 +284,44 @@ def test_cached_fits_hit(hdri_fits):
     assert report.cache_hit and lights.amp.tobytes() == by_n[8][0].amp.tobytes()
 
 
+IMAGE_BUDGET = 0.045                        # fit-only rel. RMSE of the hair at 40 lights, forest at 64x128
+
+
+def test_fit_as_the_hair_sees_it_lowers_the_image_error():
+    """Issue 16 (docs/fitting.md §4): the exact model under the 40-light fit of forest against the exact
+    model under the map, at groom-like shading points: fitting the map as the hair sees it (blurred by
+    SEEN_WIDTH) keeps the error under IMAGE_BUDGET, which the map's own objective exceeds (about 0.07
+    against 0.03 here); both keep the power."""
+    from hair_lookdev.precompute import ground_truth
+    from hair_lookdev.precompute.params import HairParams
+    prm, (u, v, wo) = HairParams(), support.groom_like_frames(32)
+    env = EnvMap.from_file(support.hdri_path("forest")).downsample(64, 128)
+    power = (env.radiance * env.solid_angles[..., None]).reshape(-1, 3)
+    ref = ground_truth.directional_reference(prm, env.directions.reshape(-1, 3), power, u, v, wo)
+
+    def image_error(seen_width):
+        lights, report = srbf.fit_srbf(env, 40, seen_width=seen_width)
+        assert report.power_ratio == pytest.approx(1.0, abs=1e-3)
+        got = ground_truth.directional_reference(prm, *lights.directional_samples(), u, v, wo)
+        return float(np.sqrt(np.mean((got - ref) ** 2)) / np.mean(ref)), report
+
+    new, report = image_error(srbf.SEEN_WIDTH)
+    old, old_report = image_error(0.0)
+    print(f"forest, 40 lights: image error {old:.4f} (map objective) -> {new:.4f} (as the hair sees it); "
+          f"seen rel L2 {old_report.seen_l2:.4f} -> {report.seen_l2:.4f}")
+    assert new < IMAGE_BUDGET < old and report.seen_l2 < old_report.seen_l2
+
+
+def test_seen_blur_keeps_the_power_and_constants():
+    """The blur of docs/fitting.md §2 spreads each texel's power: ∫ seen dω = ∫ L dω for any map, and a
+    constant map stays constant within 1 % (the spread per row varies near the poles)."""
+    w = envmap.texel_solid_angles(32, 64).reshape(-1)
+    img = np.random.default_rng(2).uniform(0.0, 1.0, (32 * 64, 3)) ** 8
+    out = srbf.seen(img, (32, 64), srbf.SEEN_WIDTH)
+    np.testing.assert_allclose(w @ out, w @ img, rtol=1e-12)
+    np.testing.assert_allclose(srbf.seen(np.ones((32 * 64, 1)), (32, 64), 0.3), 1.0, rtol=1e-2)
+
+
 def test_culling_drops_only_the_weakest_lights():
     """SRBFLights.culled: the kept lights keep their order, the dropped power is the smallest lights'
     and within the fraction; 0 keeps all; a bad fraction is a clear error."""
@@ -303,14 +344,15 @@ def test_culling_drops_only_the_weakest_lights():
 
 
 def test_fit_to_a_target_error_takes_the_fewest_lights(tmp_path):
-    """The smallest count of the ladder whose fit meets the target, the most when none does; 0 = fixed."""
+    """The smallest count of the ladder whose fit meets the target (its error as the hair sees it,
+    FitReport.seen_l2), the most when none does; 0 = fixed."""
     env = EnvMap.from_file(support.hdri_path("courtyard")).downsample(64, 128)
-    errors = {n: srbf.fit_srbf_cached(env, n, cache=str(tmp_path), iterations=20)[1].rel_l2
+    errors = {n: srbf.fit_srbf_cached(env, n, cache=str(tmp_path), iterations=20)[1].seen_l2
               for n in srbf.FIT_LADDER + (40,)}
     target = 0.5 * (errors[16] + errors[32])                 # between the 16- and the 32-light fits
     assert errors[16] > target >= errors[32]
     lights, report = srbf.fit_srbf_to_error(env, target, 40, cache=str(tmp_path), iterations=20)
-    assert report.n_requested == 32 and report.rel_l2 <= target
+    assert report.n_requested == 32 and report.seen_l2 <= target
     _, report = srbf.fit_srbf_to_error(env, 1e-6, 40, cache=str(tmp_path), iterations=20)
     assert report.n_requested == 40                          # unreachable: the most lights allowed
     _, report = srbf.fit_srbf_to_error(env, 0.0, 12, cache=str(tmp_path), iterations=20)
