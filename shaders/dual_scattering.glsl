@@ -355,7 +355,7 @@ vec3 dual_light(HairParams prm, float theta_o, float phi_o, float theta_j, float
 /* one lobe under light j: a directional light (flag 128: lam = 0, amp its power) or an SRBF */
 vec3 shade_lobe(int lobe, HairParams prm, vec2 o, vec2 l, float lam_j, int flags)
 {
-  return ((flags & 128) != 0) ? shade_lobe_directional(lobe, prm, o.x, o.y, l.x, l.y)
+  return ((flags & FLAG_DIRECTIONAL) != 0) ? shade_lobe_directional(lobe, prm, o.x, o.y, l.x, l.y)
                               : shade_lobe_srbf(lobe, prm, o.x, o.y, l.x, l.y, lam_j);
 }
 
@@ -396,24 +396,24 @@ void shade(HairParams prm, vec3 u, vec3 v, vec3 wo, vec3 p, vec4 pixel, int flag
     }
     vec4 axis_lam = hair.light_axis_lam[j];
     vec2 l = hair_frame(axis_lam.xyz, u, v);
-    vec4 v_n = ((flags & 32) != 0) ? pixel_visibility(j, p, -wo, pixel.xy) : vec4(1.0, 0.0, 1.0, 1.0);
-    float direct = ((flags & 16) != 0) ? v_n.x : 1.0;
+    vec4 v_n = ((flags & FLAG_MAPS) != 0) ? pixel_visibility(j, p, -wo, pixel.xy) : vec4(1.0, 0.0, 1.0, 1.0);
+    float direct = ((flags & FLAG_SHADOWS) != 0) ? v_n.x : 1.0;
     if (direct >= V_SKIP) {
       vec3 lobe_v = vec3(direct);
-      if ((flags & 50) == 50) {       /* TT, shadows and maps */
+      if ((flags & (FLAG_TT | FLAG_SHADOWS | FLAG_MAPS)) == (FLAG_TT | FLAG_SHADOWS | FLAG_MAPS)) {
         lobe_v.y = tt_visibility(prm, l, axis_lam.w, direct, pixel.w);
       }
-      if ((flags & 1) != 0) {
+      if ((flags & FLAG_R) != 0) {
         r += amp * lobe_v.x * shade_lobe(0, prm, o, l, axis_lam.w, flags);
       }
-      if ((flags & 2) != 0) {
+      if ((flags & FLAG_TT) != 0) {
         tt += amp * lobe_v.y * shade_lobe(1, prm, o, l, axis_lam.w, flags);
       }
-      if ((flags & 4) != 0) {
+      if ((flags & FLAG_TRT) != 0) {
         trt += amp * lobe_v.z * shade_lobe(2, prm, o, l, axis_lam.w, flags);
       }
     }
-    if ((flags & 8) != 0) {
+    if ((flags & FLAG_MULTIPLE) != 0) {
       ms += amp * v_n.w * dual_light(prm, o.x, o.y, l.x, l.y, axis_lam.w, v_n.z, v_n.y, direct / max(v_n.w, 1.0e-30));
     }
   }

@@ -36,7 +36,7 @@ void main()
   }
   vec3 r, tt, trt, ms;
   shade(prm, u, v, wo, pos, visible_hair(p, pos), SHADE_FLAGS, r, tt, trt, ms);
-  if ((SHADE_FLAGS & 64) != 0) {
+  if ((SHADE_FLAGS & FLAG_UPSAMPLE) != 0) {
     ms = upsampled_ms(p);
   }
   /* the hair's own coverage: a mesh behind it is a holdout and adds no alpha, as in Blender */

@@ -240,7 +240,7 @@ vec3 lobe_integrand(int lobe, HairParams prm, float x, float theta_o, float thet
  * elliptical strand in the frame) uses eta, which eta* equals for a = 1 */
 float eccentric_eta(HairParams prm, float phi_o, float phi_j)
 {
-  return ((SHADE_FLAGS & 1024) != 0) ? eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o)) : prm.eta;
+  return ((SHADE_FLAGS & FLAG_ECCENTRIC) != 0) ? eta_star(prm.eta, prm.ecc, 0.5 * (phi_j + phi_o)) : prm.eta;
 }
 
 /* §5.4 steps 2-5: S_{j,t} of one lobe under one unit-amplitude SRBF, at most SEGMENT_CAP segments (the

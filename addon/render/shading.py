@@ -7,16 +7,14 @@ import numpy as np
 
 from ...precompute import tables as tables_mod
 from ...precompute.params import LOBES
+from .contract import (DIRECTIONAL_BIT, ECCENTRIC_BIT, LOBE_BITS, MAPS_BIT, MULTIPLE_BIT, SEGMENT_CAP_BITS,
+                       SHADOWS_BIT, UPSAMPLE_BIT, flag_defines)
 from .gbuffer import GBUFFER
 from .gpu_util import rgba_texture
 from .opacity_maps import OPACITY_TEXTURES
 from .shaders import closed_form_defines, table_axis_defines
 
 MAX_LIGHTS = 128
-LOBE_BITS = {"R": 1, "TT": 2, "TRT": 4}
-MULTIPLE_BIT, SHADOWS_BIT, MAPS_BIT, UPSAMPLE_BIT, DIRECTIONAL_BIT = 8, 16, 32, 64, 128   # SHADE_FLAGS bits
-ECCENTRIC_BIT = 1024                            # eta*(phi_h) of elliptical fibres; without it eta* = eta
-SEGMENT_CAP_BITS = {8: 0, 4: 256, 2: 512}       # the quality setting: most single-scattering segments
 OUTPUTS = LOBES + ("MS",)
 OPACITY = tuple("om_" + name for name in OPACITY_TEXTURES)
 UBO_STRUCT = f"""
@@ -107,7 +105,7 @@ class ShadingPass:
             info.uniform_buf(1, "ShadowUBO", "shadow")
             self.variants[key] = self._shaders.fullscreen(
                 f"hair shading {main} flags {flags}", SHADING_SOURCES + (main,), outputs, info,
-                table_axis_defines() + closed_form_defines() + f"#define SHADE_FLAGS {int(flags)}\n"
+                table_axis_defines() + closed_form_defines() + flag_defines() + f"#define SHADE_FLAGS {int(flags)}\n"
                 f"#define SEGMENT_CAP {segment_cap(flags)}\n")
         return self.variants[key]
 

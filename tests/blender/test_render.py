@@ -297,7 +297,7 @@ def test_a_non_finite_radius_is_drawn_at_hair_width_with_a_warning_a_zero_one_as
 def test_round_fibres_run_the_variant_without_eccentricity(clean_scene, renderer):
     """No elliptical strand in the frame (a = 1, no per-strand eccentricity): the shading variant has no
     eta*(phi_h) code; an eccentric look or one eccentric strand switches it on."""
-    from hair_lookdev.addon.render.shading import ECCENTRIC_BIT
+    from hair_lookdev.addon.render.contract import ECCENTRIC_BIT
     pos, offsets, radius = groom.straight_groom(50)
     round_fibres = extract.hair_geometry(pos, offsets, radius * 20)
     vp, eye, pf = extract.view_from_matrices(ORTHO_VIEW, ortho(0.5), 16)
