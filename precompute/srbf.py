@@ -32,7 +32,7 @@ from .envmap import (REC709_LUMA, EnvMap, direction_to_uv, resample_columns, res
 
 FIT_VERSION = 2
 LAMBDA_MAX = 1.5
-SEEN_WIDTH = 0.13            # the bandwidth through which the fit sees the map (docs/fitting.md §2)
+SEEN_WIDTH = 0.09            # the bandwidth through which the fit sees the map (docs/fitting.md §2)
 MAX_LIGHTS = 128
 N_WIDTH_CANDIDATES = 10
 POWER_PENALTY = 1e4          # weight of the power penalty relative to the Gram trace
