@@ -97,9 +97,10 @@ def build_scene(hdri_path, n_strands, rotation_z_deg=0.0, strength=1.0, **groom_
     return scene, hair, cam, tris
 
 
-def over_background(img):
+def over_background(img, head):
+    """The hair over a grey backdrop, the head (a holdout in the frame: mask ``head``) black behind it."""
     out = img.copy()
-    out[..., :3] += BACKGROUND * (1.0 - img[..., 3:4])
+    out[..., :3] += (BACKGROUND * (1.0 - head))[..., None] * (1.0 - img[..., 3:4])
     out[..., 3] = 1.0
     return out
 
@@ -141,8 +142,9 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
     images.write_exr(os.path.join(output, "beauty.exr"), {"": layers["beauty"], **lobes})   # beauty: the main layer
     exposure = -float(np.log2(max(np.percentile(layers["beauty"][..., :3].max(-1)[layers["beauty"][..., 3] > 0.5],
                                                 99.5), 1e-6)))
+    head = renderer.read_gbuffer(size, size)["coverage"][..., 1]     # the occluder mark (occluder_frag.glsl)
     for name, img in layers.items():
-        images.write_png(os.path.join(output, f"{name}.png"), over_background(img), exposure)
+        images.write_png(os.path.join(output, f"{name}.png"), over_background(img, head), exposure)
 
     preview = env.downsample(256, 512)
     env_exposure = -float(np.log2(max(np.percentile(preview.luminance(), 99), 1e-6)))
@@ -160,7 +162,7 @@ def run(output: str, hdri: str, n_lights: int, size: int, n_strands: int = 10000
 | scene | head + {geom.n_curves} strands x {len(geom.positions) // max(geom.n_curves, 1)} points, camera 50 mm |
 | HDRI | `{os.path.basename(hdri_path)}` {env.shape[1]}x{env.shape[0]} (world Environment Texture) |
 | SRBF lights | {fit.n_lights} of {fit.n_requested} requested, fit {fit.seconds:.2f} s (cache {'hit' if fit.cache_hit else 'miss'}) |
-| fit error | relative L2 {fit.rel_l2:.3f}, log-RMSE {fit.log_rmse:.3f}, power ratio {fit.power_ratio:.3f} |
+| fit error | image error (as a hair sees it) {fit.seen_l2:.3f}, map relative L2 {fit.rel_l2:.3f}, log-RMSE {fit.log_rmse:.3f}, power ratio {fit.power_ratio:.3f} |
 | tables | {'loaded from cache' if tinfo['cache_hit'] else 'baked'} in {tinfo['seconds'] * 1e3:.0f} ms |
 | extraction | {t_extract * 1e3:.0f} ms |
 | renderer start (shaders, table upload) | {t_init:.2f} s |

@@ -34,7 +34,8 @@ class HAIRLOOK_OT_refit(_OnHairObject, bpy.types.Operator):
             _, report = viewport.lights_for(obj, context.scene)
         finally:
             viewport.end_progress()
-        self.report({'INFO'}, f"{report.n_lights} SRBF lights, relative L2 {report.rel_l2:.3f} "
+        self.report({'INFO'}, f"{report.n_lights} SRBF lights, image error {report.seen_l2:.3f}, map relative L2 "
+                              f"{report.rel_l2:.3f} "
                               f"({'cache hit' if report.cache_hit else 'fitted'} in {report.seconds:.2f} s)")
         for area in context.screen.areas if context.screen else ():
             if area.type == 'VIEW_3D':

@@ -210,7 +210,8 @@ class HairLookSettings(bpy.types.PropertyGroup):
     fit_target: bpy.props.FloatProperty(
         name="Target Fit Error", default=0.0, min=0.0, max=1.0, soft_max=0.5, subtype='FACTOR', update=_redraw,
         description="When above 0: the fewest SRBF lights (8, 16, 32, 64, then SRBF Lights as the most) whose "
-                    "relative L2 fit error is at most this; 0 fits exactly SRBF Lights")
+                    "image error (the fit against the map as a hair sees them, both blurred by a hair lobe's "
+                    "width; docs/fitting.md) is at most this; 0 fits exactly SRBF Lights")
     environment: bpy.props.EnumProperty(
         name="Environment", default='WORLD', update=_redraw,
         items=(('WORLD', "Scene World", "The world's Environment Texture (with Mapping and Strength)"),

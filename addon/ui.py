@@ -113,7 +113,7 @@ def draw_fit_report(layout, name):
         return
     report = fitted[2]
     box = layout.box()
-    box.label(text=f"{report.n_lights} lights, fit error {report.rel_l2:.3f}")
+    box.label(text=f"{report.n_lights} lights, image error {report.seen_l2:.3f} (map {report.rel_l2:.3f})")
     box.label(text=f"fit {'cache hit' if report.cache_hit else 'computed'} in {report.seconds:.2f} s")
     culled = viewport.STATE.light_reports.get(name)
     if culled is not None:
