@@ -20,7 +20,7 @@ INSTALL = textwrap.dedent("""
     import importlib, numpy as np
     groom = importlib.import_module(name + ".addon.groom")
     extract = importlib.import_module(name + ".addon.extract")
-    renderer = importlib.import_module(name + ".addon.render.renderer")
+    composite = importlib.import_module(name + ".addon.render.composite")
     setup = importlib.import_module(name + ".addon.render_setup")
     srbf = importlib.import_module(name + ".precompute.srbf")
     params = importlib.import_module(name + ".precompute.params")
@@ -30,7 +30,7 @@ INSTALL = textwrap.dedent("""
     r.set_lighting(params.HairParams(), srbf.SRBFLights(np.array([[0.0, -1.0, 0.0]]), np.array([0.5]), np.ones((1, 3))))
     vp, eye, pf = extract.view_from_matrices(extract.look_at((0, -0.6, 0), (0, 0, 0)),
                                              extract.perspective(0.6, 1.0, 0.1, 10.0), 32)
-    img = renderer.beauty(r.render(vp, eye, 32, 32, pf))
+    img = composite.beauty(r.render(vp, eye, 32, 32, pf))
     assert np.isfinite(img).all() and img[..., 3].max() > 0, "installed extension did not render"
     cache = bpy.utils.extension_path_user(name, path="cache")
     assert os.listdir(cache), "tables were not cached in the extension's user folder"

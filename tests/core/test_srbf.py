@@ -247,12 +247,18 @@ def _brightest_fit_texels(env, within=0.05):
 
 
 @pytest.mark.parametrize("name", support.HDRI_NAMES)
-def test_dominant_lobe_sits_on_the_brightest_direction(hdri_fits, name):
+def test_the_fit_is_brightest_where_the_map_is(hdri_fits, name):
+    """The fitted map's brightest direction (among a grid of a quarter texel and the lobes' axes, so that
+    no narrow lobe falls between grid points) lies within two fit texels of the map's brightest texels.
+    (The brightest single lobe need not: the fit as a hair sees it sharpens the lobes of an extended sky,
+    docs/fitting.md §2, and a narrow one of modest power can have the largest amplitude.)"""
     env, by_n = hdri_fits[name]
     targets = _brightest_fit_texels(env)
+    grid = envmap.texel_directions(256, 512).reshape(-1, 3)
     for n, (lights, _) in by_n.items():
-        peak = int(np.argmax(lights.amp @ LUMA))                  # the brightest lobe
-        angle = math.acos(min(1.0, float((targets @ lights.axes[peak]).max())))
+        dirs = np.concatenate([grid, lights.axes])
+        peak = dirs[int(np.argmax(lights.radiance(dirs) @ LUMA))]
+        angle = math.acos(min(1.0, float((targets @ peak).max())))
         assert angle <= 2 * TEXEL, (name, n, math.degrees(angle))
 
 
