@@ -144,9 +144,11 @@ def lights_for(obj, scene):
 
 
 def _preparation_key(obj, scene):
-    """What an object's preparation depends on besides its strands: its environment and shadow settings."""
+    """What an object's preparation depends on besides its strands: its environment, shadow settings and
+    whether it is drawn with shadows and multiple scattering (both need the opacity maps, built here, not
+    in a draw)."""
     look = obj.hair_look
-    return _environment_key(look, scene), look.shadow_settings()
+    return _environment_key(look, scene), look.shadow_settings(), look.use_shadows, look.multiple()
 
 
 def is_drawable(obj):
@@ -163,12 +165,14 @@ def is_ready(obj, scene):
 
 def sync_object(obj):
     """The look's settings to the renderer for a prepared ``obj`` (the uniform buffer only when they changed),
-    with the lights and shadow settings of its last preparation; returns the renderer."""
+    with the lights, shadow settings and shadow / multiple-scattering switches of its last preparation
+    (a switch turned on waits for the timer to build the opacity maps); returns the renderer."""
     renderer = STATE.renderer
     lights = STATE.lights[obj.name][1]
     look = obj.hair_look
-    lighting = (look.to_params(), id(lights), look.lobes(), look.multiple(), look.use_shadows, look.light_cull)
-    renderer.shadow_settings = STATE.prepared[obj.name][1]
+    _, shadow_settings, shadows, multiple = STATE.prepared[obj.name]     # as prepared, until prepared again
+    lighting = (look.to_params(), id(lights), look.lobes(), multiple, shadows, look.light_cull)
+    renderer.shadow_settings = shadow_settings
     renderer.ms_half_rate = look.ms_half_rate
     renderer.cull_fraction = look.light_cull
     renderer.segment_cap = look.segment_cap()
@@ -202,8 +206,8 @@ def prepare_object(obj, scene):
     lights_for(obj, scene)
     STATE.prepared[obj.name] = key
     renderer = sync_object(obj)
-    look = obj.hair_look
-    if look.use_shadows or (look.multiple() and renderer.multiple_needed(obj.name)):
+    _, _, shadows, multiple = key
+    if shadows or (multiple and renderer.multiple_needed(obj.name)):
         renderer.opacity_maps(obj.name)
     STATE.errors.pop(obj.name, None)
 

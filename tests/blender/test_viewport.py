@@ -357,3 +357,24 @@ def test_a_baked_world_is_refitted_when_its_light_changes_not_its_layout(lookdev
     assert moved is not first
     strongest = [lights.axes[np.argmax(lights.light_power().sum(axis=1))] for lights in (first, moved)]
     assert strongest[1][2] > strongest[0][2] + 0.3              # the sun rose
+
+
+def test_switching_shadows_on_builds_the_maps_in_the_timer_not_the_draw(lookdev_scene):
+    """Shadows and multiple scattering need the opacity maps, seconds on a big groom: a draw after they are
+    switched on keeps drawing the frame as prepared (no map built) and schedules the timer, which builds
+    them; the next draw has the shadows."""
+    scene, hair = lookdev_scene
+    look = hair.hair_look
+    look.use_shadows, look.use_multiple = False, False
+    look.enabled = True
+    draw(scene, True)
+    prepare()
+    renderer = viewport.STATE.renderer
+    before, builds = draw(scene, True), renderer.counters.shadow_builds
+    look.use_shadows = True
+    np.testing.assert_array_equal(draw(scene, True), before)
+    assert renderer.counters.shadow_builds == builds and bpy.app.timers.is_registered(viewport.prepare_step)
+    prepare()
+    assert renderer.counters.shadow_builds == builds + 1
+    shadowed = draw(scene, True)
+    assert shadowed[..., :3].sum() < before[..., :3].sum()
