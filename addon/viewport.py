@@ -144,11 +144,12 @@ def lights_for(obj, scene):
 
 
 def _preparation_key(obj, scene):
-    """What an object's preparation depends on besides its strands: its environment, shadow settings and
-    whether it is drawn with shadows and multiple scattering (both need the opacity maps, built here, not
-    in a draw)."""
+    """What an object's preparation depends on besides its strands: its environment, shadow settings,
+    whether it is drawn with shadows and multiple scattering (both need the opacity maps), and what
+    chooses its shading variants (lobes, quality, half-rate MS): all built here, not in a draw."""
     look = obj.hair_look
-    return _environment_key(look, scene), look.shadow_settings(), look.use_shadows, look.multiple()
+    return (_environment_key(look, scene), look.shadow_settings(), look.use_shadows, look.multiple(),
+            look.lobes(), look.segment_cap(), look.ms_half_rate)
 
 
 def is_drawable(obj):
@@ -165,17 +166,17 @@ def is_ready(obj, scene):
 
 def sync_object(obj):
     """The look's settings to the renderer for a prepared ``obj`` (the uniform buffer only when they changed),
-    with the lights, shadow settings and shadow / multiple-scattering switches of its last preparation
-    (a switch turned on waits for the timer to build the opacity maps); returns the renderer."""
+    with the lights, shadow settings, switches, lobes and quality of its last preparation (a change waits
+    for the timer to build the opacity maps or compile the shading variant it needs); returns the renderer."""
     renderer = STATE.renderer
     lights = STATE.lights[obj.name][1]
     look = obj.hair_look
-    _, shadow_settings, shadows, multiple = STATE.prepared[obj.name]     # as prepared, until prepared again
-    lighting = (look.to_params(), id(lights), look.lobes(), multiple, shadows, look.light_cull)
+    _, shadow_settings, shadows, multiple, lobes, cap, half_rate = STATE.prepared[obj.name]   # until prepared again
+    lighting = (look.to_params(), id(lights), lobes, multiple, shadows, look.light_cull)
     renderer.shadow_settings = shadow_settings
-    renderer.ms_half_rate = look.ms_half_rate
+    renderer.ms_half_rate = half_rate
     renderer.cull_fraction = look.light_cull
-    renderer.segment_cap = look.segment_cap()
+    renderer.segment_cap = cap
     renderer.thin_far_hair = look.thin_far_hair
     if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
         renderer.set_lighting(lighting[0], lights, lighting[2], lighting[3], lighting[4])
@@ -206,9 +207,10 @@ def prepare_object(obj, scene):
     lights_for(obj, scene)
     STATE.prepared[obj.name] = key
     renderer = sync_object(obj)
-    _, _, shadows, multiple = key
+    _, _, shadows, multiple, *_ = key
     if shadows or (multiple and renderer.multiple_needed(obj.name)):
         renderer.opacity_maps(obj.name)
+    renderer.compile_variants(obj.name)
     STATE.errors.pop(obj.name, None)
 
 

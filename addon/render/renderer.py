@@ -277,12 +277,25 @@ class HairRenderer:
         gpu.state.depth_mask_set(False)
         if self._lighting is None:
             raise RuntimeError("set_lighting() must be called before rendering")
-        prm, _, _, multiple, shadows, _ = self._lighting
-        multiple = multiple and self.multiple_needed(key)
+        multiple, shadows, eccentric = self._frame_switches(key)
         maps = self.opacity_maps(key) if (multiple or shadows) else None
-        eccentric = prm.ecc != 1.0 or self._summary(key).eccentric
         self._last_eye = tuple(float(x) for x in eye)
         return self.shade(tuple(gbuffer) + (coverage,), width, height, eye, maps, multiple, eccentric)
+
+    def _frame_switches(self, key):
+        """(multiple scattering, shadows, elliptical fibres) of a frame of the groom ``key``."""
+        prm, _, _, multiple, shadows, _ = self._lighting
+        return multiple and self.multiple_needed(key), shadows, prm.ecc != 1.0 or self._summary(key).eccentric
+
+    def compile_variants(self, key=None) -> None:
+        """Compile the shading variants the next frame of ``key`` will run (seconds on some GPUs), so that
+        the viewport's timer does it and not a draw."""
+        if self._lighting is None:
+            raise RuntimeError("set_lighting() must be called before compiling its variants")
+        _, _, lobes, _, _, directional = self._lighting
+        multiple, shadows, eccentric = self._frame_switches(key)
+        self._shading.compile(shade_flags(lobes, multiple, shadows, multiple or shadows, directional, eccentric,
+                                          self.segment_cap), self.ms_half_rate)
 
     def composite(self, textures, gains=(1.0, 1.0, 1.0, 1.0)) -> None:
         """Blend R, TT, TRT, MS textures (times per-output gains) over the bound framebuffer (the viewport)."""

@@ -136,27 +136,41 @@ class ShadingPass:
             for name, tex in self._no_maps.items():
                 shader.uniform_sampler(name, tex)
 
+    @staticmethod
+    def passes(flags, ms_half_rate):
+        """The (main, flags) of the passes a frame of SHADE_FLAGS = flags runs: with ``ms_half_rate``
+        multiple scattering first on 2x2 blocks (None when it does not), then the full-rate pass."""
+        if not (flags & MULTIPLE_BIT and ms_half_rate):
+            return None, ("shade_frag.glsl", flags)
+        return (("ms_half_frag.glsl", flags & (SHADOWS_BIT | MAPS_BIT | DIRECTIONAL_BIT) | MULTIPLE_BIT),
+                ("shade_frag.glsl", (flags & ~MULTIPLE_BIT) | UPSAMPLE_BIT))
+
+    def compile(self, flags, ms_half_rate) -> None:
+        """Compile (once) the variants a frame of these flags runs, ahead of its first draw."""
+        for step in self.passes(flags, ms_half_rate):
+            if step is not None:
+                self.variant(*step)
+
     def run(self, gbuffer, width, height, eye, maps, flags, ms_half_rate, target, fullscreen):
         """Full-screen passes over G-buffer textures seen from ``eye`` -> (framebuffer, R/TT/TRT/MS
         textures).  With ``ms_half_rate`` multiple scattering runs first on 2x2 blocks and is upsampled."""
         gpu = self._gpu
         ms_half = None
-        if flags & MULTIPLE_BIT and ms_half_rate:
+        half, (main, flags) = self.passes(flags, ms_half_rate)
+        if half is not None:
             hw, hh = (width + 1) // 2, (height + 1) // 2
             fb, (ms_half,), _ = target("ms_half", hw, hh, 1, False)
             with fb.bind():
                 gpu.state.viewport_set(0, 0, hw, hh)
                 fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-                shader = self.variant("ms_half_frag.glsl", flags & (SHADOWS_BIT | MAPS_BIT | DIRECTIONAL_BIT)
-                                      | MULTIPLE_BIT)
+                shader = self.variant(*half)
                 self._bind(shader, gbuffer, eye, maps)
                 fullscreen.draw(shader)
-            flags = (flags & ~MULTIPLE_BIT) | UPSAMPLE_BIT
         fb, colours, _ = target("shade", width, height, len(OUTPUTS), False)
         with fb.bind():
             gpu.state.viewport_set(0, 0, width, height)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-            shader = self.variant("shade_frag.glsl", flags)
+            shader = self.variant(main, flags)
             self.last_flags = flags
             for chunk in range(len(self.ubos)):          # later chunks add their lights' colour
                 gpu.state.blend_set('ADDITIVE_PREMULT' if chunk else 'NONE')

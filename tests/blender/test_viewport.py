@@ -197,15 +197,35 @@ def test_a_shader_that_fails_to_compile_while_preparing_hands_the_hair_back(look
     assert ok == [True] and viewport.STATE.errors == {} and image[..., 3].max() > 0
 
 
-def test_a_shader_that_fails_to_compile_while_drawing_hands_the_hair_back(lookdev_scene, monkeypatch):
-    """A solo compiles its shading variant at the next draw: a failure there returns from the draw,
-    drops the renderer and hands the hair back with the log on the panel."""
+def test_a_solo_whose_shader_fails_to_compile_hands_the_hair_back(lookdev_scene, monkeypatch):
+    """A solo compiles its shading variant in the preparation timer: the draw after the click still
+    draws the prepared frame; the failure comes in the timer and hands the hair back with the log."""
     scene, hair = lookdev_scene
     hair.display_type = 'WIRE'
     hair.hair_look.enabled = True
     prepare()
     break_shading(monkeypatch)
     hair.hair_look.solo = 'TT'
+    ok = []
+    draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
+    assert ok == [True]
+    prepare()
+    from test_addon import draw_panel
+    assert "undefined_symbol_q" in viewport.STATE.errors[hair.name]
+    assert any("undefined_symbol_q" in text for kind, text in draw_panel(hair) if kind == "label")
+    viewport.apply_fallback()
+    assert not hair.hair_look.enabled and hair.display_type == 'WIRE'
+
+
+def test_a_shader_that_fails_to_compile_while_drawing_hands_the_hair_back(lookdev_scene, monkeypatch):
+    """A variant the preparation did not compile (here: its cache emptied) compiles in the draw: a failure
+    there returns from the draw, drops the renderer and hands the hair back with the log on the panel."""
+    scene, hair = lookdev_scene
+    hair.display_type = 'WIRE'
+    hair.hair_look.enabled = True
+    prepare()
+    break_shading(monkeypatch)
+    viewport.STATE.renderer._shading.variants.clear()
     ok = []
     draw(scene, True, lambda *args: ok.append(viewport.draw_safely(*args)))
     assert ok == [False]
@@ -378,3 +398,24 @@ def test_switching_shadows_on_builds_the_maps_in_the_timer_not_the_draw(lookdev_
     assert renderer.counters.shadow_builds == builds + 1
     shadowed = draw(scene, True)
     assert shadowed[..., :3].sum() < before[..., :3].sum()
+
+
+def test_a_new_solo_compiles_its_shader_in_the_timer_not_the_draw(lookdev_scene):
+    """A solo button picks another shading variant (a shader compile, seconds on some GPUs): the draw
+    after the click compiles nothing, showing the solo through the prepared variant's per-lobe layers;
+    the timer compiles the solo's own variant, which draws the same image."""
+    scene, hair = lookdev_scene
+    look = hair.hair_look
+    look.enabled = True
+    draw(scene, True)
+    prepare()
+    variants = viewport.STATE.renderer._shading.variants
+    before, compiled = draw(scene, True), len(variants)
+    look.solo = 'TT'
+    clicked = draw(scene, True)
+    assert len(variants) == compiled and bpy.app.timers.is_registered(viewport.prepare_step)
+    prepare()
+    assert len(variants) > compiled
+    solo = draw(scene, True)
+    assert 0.0 < solo[..., :3].sum() < before[..., :3].sum()
+    np.testing.assert_allclose(clicked, solo, atol=1e-5)
