@@ -77,7 +77,7 @@ def mesh_visibility(coverage_depth, z, texel):
     return 1.0 - np.minimum(c, 1.0) * behind
 
 
-def lookup(maps, origin, size, x, y, z, ends, texel):
+def opacity_lookup(maps, origin, size, x, y, z, ends, texel):
     """(tau, n, mesh visibility) at map coordinates (x, y, z) of one light whose tile starts at texel
     ``origin`` (ox, oy): bilinear over the four nearest texels of the per-texel layer values and of the
     mesh coverage and coverage-weighted depth (maps: depth (H, W), tau, count, mesh (H, W, 4))."""

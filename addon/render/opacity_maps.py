@@ -276,7 +276,7 @@ class OpacityMaps:
         f = self.frame
         x, y, z = opacity.light_space(points, f["centre"], f["radius"], f["e1"][j], f["e2"][j], f["xi"][j])
         origin = ((j % f["columns"]) * f["size"], (j // f["columns"]) * f["size"])
-        return opacity.lookup(maps, origin, f["size"], x, y, z - f["bias"], f["ends"], f["texel"])
+        return opacity.opacity_lookup(maps, origin, f["size"], x, y, z - f["bias"], f["ends"], f["texel"])
 
     def pixel_lookup(self, j, points, into, depths, maps=None):
         """(V_j of hair and meshes, n_j, V_j of the hair, V_j of the meshes) averaged over a pixel's visible
