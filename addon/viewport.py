@@ -19,6 +19,7 @@ only when they change.
 """
 from __future__ import annotations
 
+import collections
 import hashlib
 import threading
 import time
@@ -143,13 +144,17 @@ def lights_for(obj, scene):
     return lights, report
 
 
+Preparation = collections.namedtuple(
+    "Preparation", "environment shadow_settings shadows multiple lobes segment_cap ms_half_rate")
+
+
 def _preparation_key(obj, scene):
     """What an object's preparation depends on besides its strands: its environment, shadow settings,
     whether it is drawn with shadows and multiple scattering (both need the opacity maps), and what
     chooses its shading variants (lobes, quality, half-rate MS): all built here, not in a draw."""
     look = obj.hair_look
-    return (_environment_key(look, scene), look.shadow_settings(), look.use_shadows, look.multiple(),
-            look.lobes(), look.segment_cap(), look.ms_half_rate)
+    return Preparation(_environment_key(look, scene), look.shadow_settings(), look.use_shadows, look.multiple(),
+                       look.lobes(), look.segment_cap(), look.ms_half_rate)
 
 
 def is_drawable(obj):
@@ -171,12 +176,12 @@ def sync_object(obj):
     renderer = STATE.renderer
     lights = STATE.lights[obj.name][1]
     look = obj.hair_look
-    _, shadow_settings, shadows, multiple, lobes, cap, half_rate = STATE.prepared[obj.name]   # until prepared again
-    lighting = (look.to_params(), id(lights), lobes, multiple, shadows, look.light_cull)
-    renderer.shadow_settings = shadow_settings
-    renderer.ms_half_rate = half_rate
+    prepared = STATE.prepared[obj.name]                   # its switches hold until it is prepared again
+    lighting = (look.to_params(), id(lights), prepared.lobes, prepared.multiple, prepared.shadows, look.light_cull)
+    renderer.shadow_settings = prepared.shadow_settings
+    renderer.ms_half_rate = prepared.ms_half_rate
     renderer.cull_fraction = look.light_cull
-    renderer.segment_cap = cap
+    renderer.segment_cap = prepared.segment_cap
     renderer.thin_far_hair = look.thin_far_hair
     if STATE.lighting.get(obj.name) != lighting or STATE.ubo_owner != obj.name:
         renderer.set_lighting(lighting[0], lights, lighting[2], lighting[3], lighting[4])
@@ -207,8 +212,7 @@ def prepare_object(obj, scene):
     lights_for(obj, scene)
     STATE.prepared[obj.name] = key
     renderer = sync_object(obj)
-    _, _, shadows, multiple, *_ = key
-    if shadows or (multiple and renderer.multiple_needed(obj.name)):
+    if key.shadows or (key.multiple and renderer.multiple_needed(obj.name)):
         renderer.opacity_maps(obj.name)
     renderer.compile_variants(obj.name)
     STATE.errors.pop(obj.name, None)

@@ -40,7 +40,7 @@ def evaluate(offsets, kinds, resolution, columns, handles=None):
     counts = np.diff(offsets)
     kinds = np.asarray(kinds)
     res = _segment_points(counts, kinds, resolution)
-    new_counts = np.where(counts >= 1, (counts - 1) * res + 1, 0)
+    new_counts = evaluated_counts(offsets, kinds, resolution)
     new_offsets = np.concatenate([[0], np.cumsum(new_counts)])
     c = np.repeat(np.arange(len(counts)), new_counts)                     # curve of each evaluated point
     j = np.arange(new_offsets[-1]) - new_offsets[:-1][c]

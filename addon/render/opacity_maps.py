@@ -112,12 +112,17 @@ class OpacityPasses:
         self.mesh = self._compile_mesh(compile_fn)
         self.blur = self._compile_blur(compile_fn)
 
-    def _ribbon_info(self, samplers):
-        gpu = self._gpu
-        info = gpu.types.GPUShaderCreateInfo()
+    def _per_light_info(self):
+        """A shader drawn once per light: the ShadowUBO and the light's index."""
+        info = self._gpu.types.GPUShaderCreateInfo()
         info.typedef_source(self.struct)
         info.uniform_buf(0, "ShadowUBO", "shadow")
         info.push_constant('INT', "u_light")
+        return info
+
+    def _ribbon_info(self, samplers):
+        gpu = self._gpu
+        info = self._per_light_info()
         for slot, (kind, name) in enumerate((('VEC3', "a_pos"), ('VEC3', "a_tan"), ('FLOAT', "a_side"),
                                              ('FLOAT', "a_radius"))):
             info.vertex_in(slot, kind, name)
@@ -133,13 +138,9 @@ class OpacityPasses:
         return compile_fn(name, self._ribbon_info(samplers), outputs, "opacity_vert.glsl", (fragment,))
 
     def _compile_mesh(self, compile_fn):
-        gpu = self._gpu
-        info = gpu.types.GPUShaderCreateInfo()
-        info.typedef_source(self.struct)
-        info.uniform_buf(0, "ShadowUBO", "shadow")
-        info.push_constant('INT', "u_light")
+        info = self._per_light_info()
         info.vertex_in(0, 'VEC3', "a_pos")
-        io = gpu.types.GPUStageInterfaceInfo("hair_opacity_mesh_io")
+        io = self._gpu.types.GPUStageInterfaceInfo("hair_opacity_mesh_io")
         io.smooth('FLOAT', "v_depth")
         info.vertex_out(io)
         return compile_fn("opacity mesh", info, (("VEC4", "o_mesh"),), "opacity_mesh_vert.glsl",

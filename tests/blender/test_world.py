@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import support
+from test_render import vertical_strands
 from hair_lookdev.addon import extract, world_bake
 from hair_lookdev.addon.cycles import render_reference
 from hair_lookdev.addon.render.composite import beauty
@@ -103,21 +104,17 @@ WORLDS = {"plain colour": plain_world, "mix shader 0.9": mix_shader_world, "add 
           "mix colour 0.3": mix_colour_world, "light path": light_path_world}
 
 
-def render_frame(tabs, lights, size=48):
+def render_frame(renderer, lights, size=48):
     """Our image of a few vertical strands under ``lights``."""
-    from hair_lookdev.addon.render.renderer import HairRenderer
-    r = HairRenderer(tabs)
-    z = np.linspace(-0.5, 0.5, 8, dtype=np.float32)
-    pos = np.concatenate([np.stack([np.full(8, x), np.zeros(8), z], -1) for x in (-0.1, 0.0, 0.1)])
-    r.set_geometry(extract.hair_geometry(pos, np.arange(0, 25, 8), np.full(len(pos), 0.01)))
-    r.set_lighting(HairParams(), lights)
+    renderer.set_geometry(extract.hair_geometry(*vertical_strands([-0.1, 0.0, 0.1], 0.01)))
+    renderer.set_lighting(HairParams(), lights)
     view = extract.view_from_matrices(extract.look_at((0, -3, 0), (0, 0, 0)), extract.perspective(0.6, 1, 0.1, 10),
                                       size)
-    return beauty(r.render(view[0], view[1], size, size, view[2]))
+    return beauty(renderer.render(view[0], view[1], size, size, view[2]))
 
 
 @pytest.mark.parametrize("case", list(WORLDS))
-def test_any_world_lights_with_its_mix_and_renders(clean_scene, tabs, case):
+def test_any_world_lights_with_its_mix_and_renders(clean_scene, renderer, case):
     """A world of several nodes lights with their sum as Cycles computes it: the baked map's power is the
     power computed from the HDRI file and the colours (1 %), the fit keeps it, and the frame is finite; a
     Light Path camera switch lights with the lighting branch and says so."""
@@ -130,7 +127,7 @@ def test_any_world_lights_with_its_mix_and_renders(clean_scene, tabs, case):
     np.testing.assert_allclose(env.power() * strength, expected, rtol=0.01)
     lights, report = srbf.fit_srbf_to_error(env, 0.0, 8)
     np.testing.assert_allclose(lights.power(), env.power(), rtol=1e-3)
-    image = render_frame(tabs, lights.rotated(rotation).scaled(strength))
+    image = render_frame(renderer, lights.rotated(rotation).scaled(strength))
     assert np.all(np.isfinite(image)) and image[..., 3].max() > 0.5 and image[..., :3].max() > 0.0
 
 
@@ -243,7 +240,7 @@ def _quat_z_to(n):
     return Vector((0.0, 0.0, 1.0)).rotation_difference(Vector(tuple(n)))
 
 
-def test_a_sky_texture_lights_as_cycles_renders_it(clean_scene, tabs):
+def test_a_sky_texture_lights_as_cycles_renders_it(clean_scene, renderer):
     """A Sky Texture world with its sun: the fit of the bake keeps the bake's power, and its irradiance on
     planes facing the six axes and the sun (the lit ones) is Cycles' own render of the same world within 2 %;
     the frame is finite."""
@@ -258,7 +255,7 @@ def test_a_sky_texture_lights_as_cycles_renders_it(clean_scene, tabs):
     lit = ours.max(axis=1) > 0.05 * ours.max()
     assert lit.sum() >= 4
     np.testing.assert_allclose(ours[lit], theirs[lit], rtol=0.02)
-    image = render_frame(tabs, lights)
+    image = render_frame(renderer, lights)
     assert np.all(np.isfinite(image)) and image[..., :3].max() > 0.0
 
 
@@ -296,7 +293,7 @@ def hostile_maps():
 
 
 @pytest.mark.parametrize("name", list(hostile_maps()))
-def test_hostile_maps_fit_and_render_a_finite_frame(clean_scene, tabs, name):
+def test_hostile_maps_fit_and_render_a_finite_frame(clean_scene, renderer, name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", envmap.EnvMapWarning)
         env = envmap.EnvMap.from_array(hostile_maps()[name])
@@ -306,5 +303,5 @@ def test_hostile_maps_fit_and_render_a_finite_frame(clean_scene, tabs, name):
         lights, _ = srbf.fit_srbf_to_error(env, 0.0, n)
         assert np.all(np.isfinite(lights.amp)) and np.all(np.isfinite(lights.axes))
         np.testing.assert_allclose(lights.power(), env.power(), rtol=1e-3)
-        image = render_frame(tabs, lights)
+        image = render_frame(renderer, lights)
         assert np.all(np.isfinite(image)) and image[..., :3].max() > 0.0
