@@ -98,8 +98,9 @@ def render_stage(scene, path, stage, samples, seed=0):
 
 def our_stages(hair, camera, occluders, prm, lights, size, tabs=None):
     """Our images of the parity stages ({stage: (H, W, 4)}: single scattering without, then with shadows,
-    then everything) of the hair object under ``lights`` seen by ``camera`` at size x size, and the mask
-    of the pixels whose nearest strand covers at least half the pixel (where the stages are compared)."""
+    then everything) of the hair object under ``lights`` seen by ``camera`` at size x size, the mask
+    of the pixels whose nearest strand covers at least half the pixel (where the stages are compared) and
+    the G-buffer (the nearest strand's frame and position per pixel, gbuffer.read_gbuffer)."""
     from . import extract
     from .render.composite import beauty
     from .render_setup import new_renderer
@@ -112,7 +113,7 @@ def our_stages(hair, camera, occluders, prm, lights, size, tabs=None):
         r.set_lighting(prm, lights, multiple=multiple, shadows=shadows)
         out[stage] = beauty(r.render(view[0], view[1], size, size, view[2]))
     gb = r.read_gbuffer(size, size)
-    return out, (gb["tangent"][..., 3] > 0) & (gb["coverage"][..., 0] > math.log(2.0))
+    return out, (gb["tangent"][..., 3] > 0) & (gb["coverage"][..., 0] > math.log(2.0)), gb
 
 
 def patch_scene(prm, elevation_deg, size, roll_deg=0.0):

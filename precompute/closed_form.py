@@ -1,6 +1,6 @@
 """Numpy twin of the hair shader: closed-form single scattering of R, TT and TRT under SRBF lights.
 
-docs/algorithm.md §5.  ``shaders/single_scattering.glsl`` mirrors these functions one to one (same names,
+docs/algorithm.md §5.  ``shaders/closed_form.glsl`` mirrors these functions one to one (same names,
 same order, same clamps), so the two can be read side by side; the GPU tests compare them per pixel.
 
 Shapes: shading points on the leading axes ``(...)``, quadrature nodes on axis ``K`` after them,

@@ -1,7 +1,7 @@
 """Directional lights sampled from an environment map: the supplement's Fig. 4 baseline that the SRBF
 lights are benchmarked against (bench/bench_error.py).  Each light is the λ -> 0 limit of an SRBF that
 keeps its power, shaded by the closed form's lobes at a point (closed_form.shade_lobe_directional,
-shaders/single_scattering.glsl)."""
+shaders/closed_form.glsl)."""
 from __future__ import annotations
 
 import dataclasses

@@ -515,7 +515,8 @@ def _full_res_sources(env: EnvMap, t: _Target, groups, tau, grid):
         e = t.w[g] * (t.L[g] @ REC709_LUMA - tau)
         axis = _unit(e @ t.D[g])
         extent = float(np.arccos(np.clip(t.D[g] @ axis, -1.0, 1.0)).max()) + math.pi / h
-        spread = math.sqrt(float(e @ (2.0 - 2.0 * (t.D[g] @ axis))) / float(e.sum()))
+        chord2 = np.maximum(2.0 - 2.0 * (t.D[g] @ axis), 0.0)     # a one-texel source: D . axis > 1 by round-off
+        spread = math.sqrt(float(e @ chord2) / float(e.sum()))
         lam_min = math.pi / (SUBSAMPLES * H)
         margin = max(SOURCE_MARGIN * math.pi / h, 3.0 * spread, 12.0 * lam_min)
         rows, cols = _window(axis, extent + margin, H, W)

@@ -50,16 +50,19 @@ vec4 caustic(float eta_p, float w_c, float dh_M, float d_eta_star)
   return vec4(h_c, phi_c, dh, t);
 }
 
-/* §2.5: A_2(h) = (1 - F_ext)^2 F_int T^2, chord absorption, per channel */
-vec3 attenuation_trt(float h, float eta, float theta_d, vec3 sigma_a)
+/* §2.5: A_p(h) = F_ext (p = 0) or (1 - F_ext)^2 F_int^(p-1) T^p, chord absorption, per channel */
+vec3 attenuation(int p, float h, float eta, float theta_d, vec3 sigma_a)
 {
   h = clamp(h, -1.0, 1.0);
   vec2 b = bravais(eta, theta_d);
   float gamma_t = safe_asin(clamp(h / b.x, -1.0, 1.0));
   float f_ext = fresnel(b.x, b.y, safe_asin(h));
-  float fresnel_part = (1.0 - f_ext) * (1.0 - f_ext) * fresnel(1.0 / b.x, 1.0 / b.y, gamma_t);
+  float fresnel_part = (p == 0) ? f_ext : (1.0 - f_ext) * (1.0 - f_ext);
+  for (int k = 1; k < p; k++) {
+    fresnel_part *= fresnel(1.0 / b.x, 1.0 / b.y, gamma_t);
+  }
   float st = sin(theta_d) / eta;
   float cos_t = max(sqrt(max(1.0 - st * st, 0.0)), COS_MIN);
   float cos_gt = sqrt(max(1.0 - (h / b.x) * (h / b.x), 0.0));
-  return fresnel_part * exp(-sigma_a * (4.0 * cos_gt / cos_t));
+  return fresnel_part * exp(-sigma_a * (2.0 * float(p) * cos_gt / cos_t));
 }

@@ -13,6 +13,6 @@ FLAGS = {"FLAG_R": LOBE_BITS["R"], "FLAG_TT": LOBE_BITS["TT"], "FLAG_TRT": LOBE_
 
 
 def flag_defines() -> str:
-    """#defines of the SHADE_FLAGS bits, for shaders/dual_scattering.glsl, single_scattering.glsl and
+    """#defines of the SHADE_FLAGS bits, for shaders/dual_scattering.glsl, closed_form.glsl and
     shade_frag.glsl."""
     return "".join(f"#define {name} {bit}\n" for name, bit in FLAGS.items())

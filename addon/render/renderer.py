@@ -3,7 +3,7 @@
 Deferred layout (docs/platform.md §8): occluders (and, in the viewport, the scene's depth) go into the
 depth buffer; a coverage pass sums every strand's optical depth; a G-buffer pass keeps the nearest
 strand's camera-facing ribbon (tangent, major axis, position, per-strand overrides);
-then one full-screen pass evaluates the closed forms of ``shaders/single_scattering.glsl`` and
+then one full-screen pass evaluates the closed forms of ``shaders/closed_form.glsl`` and
 ``shaders/dual_scattering.glsl`` once per hair pixel and writes the R, TT, TRT and multiple-scattering
 (MS) outputs to four float targets.  Self-shadowing and the hair counts of multiple scattering come
 from per-light deep opacity maps (``opacity_maps``), rebuilt only when the groom or the lights' axes

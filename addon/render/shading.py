@@ -30,7 +30,7 @@ struct HairUBO {{
 }};
 """
 UBO_FLOATS = 4 * (6 + 2 * MAX_LIGHTS)
-SHADING_SOURCES = ("gaussians.glsl", "marschner.glsl", "tables.glsl", "single_scattering.glsl", "opacity.glsl",
+SHADING_SOURCES = ("gaussians.glsl", "marschner.glsl", "tables.glsl", "closed_form.glsl", "opacity.glsl",
                    "dual_scattering.glsl", "view_depth.glsl", "gbuffer_read.glsl")
 
 

@@ -31,7 +31,7 @@ def parity(gpu_context, tabs, tmp_path_factory):
            for st in cycles.STAGES}
     env, rotation, strength = extract.environment_from_world(scene.world)
     lights = srbf.fit_srbf_cached(env, 40)[0].rotated(rotation).scaled(strength)
-    ours, mask = cycles.our_stages(hair, cam, tris, BROWN, lights, SIZE, tabs)
+    ours, mask, _ = cycles.our_stages(hair, cam, tris, BROWN, lights, SIZE, tabs)
     return {st: (*ref[st], ours[st]) for st in cycles.STAGES}, mask
 
 

@@ -54,7 +54,7 @@ def test_zips_hold_the_extension_but_not_tests_or_benchmarks(built_zips):
     import zipfile
     for z in built_zips:
         names = zipfile.ZipFile(z).namelist()
-        assert "blender_manifest.toml" in names and "shaders/single_scattering.glsl" in names
+        assert "blender_manifest.toml" in names and "shaders/closed_form.glsl" in names
         assert not [n for n in names if n.startswith(("tests/", "bench/", ".venv", "__main__"))]
         assert sum(n.startswith("wheels/openexr") for n in names) == 1
 

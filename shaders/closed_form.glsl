@@ -173,7 +173,7 @@ void trt_lobes(HairParams prm, float theta_d, float eta_s, out vec3 a_m, out vec
   float kappa_4 = abs(m);
   a_n = -t * a_m * exp(one.x);
   a_4 = t * t * a_m * exp(kappa_4 - kappa_m - 2.0 * kappa_n);
-  a_g = (t * prm.k_G * cst.z / (SQRT_2PI * prm.w_c)) * attenuation_trt(cst.x, eta_s, theta_d, prm.sigma_a);
+  a_g = (t * prm.k_G * cst.z / (SQRT_2PI * prm.w_c)) * attenuation(2, cst.x, eta_s, theta_d, prm.sigma_a);
   mu = vec4(0.0, one.y, (m >= 0.0) ? 0.0 : PI, phi_c);
   kappa = vec4(kappa_m, one.z, kappa_4, kappa_n);
 }
