@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .gaussians import i0e, wrap
+from .marschner import fresnel
 
 N_OFFSETS = 32              # midpoint nodes over h in [-1, 1]: the mean over a strand's projected width
 TILTS = (2.0, -1.0, -4.0, 0.0)   # theta_i + TILTS[p] Offset per lobe p = R, TT, TRT, TRRT+
@@ -50,15 +51,6 @@ class ChiangParams:
         return math.sqrt(math.pi / 8.0) * (0.265 * b + 1.194 * b * b + 5.372 * b ** 22)
 
 
-def fresnel_dielectric(cos_i, eta):
-    """Unpolarised Fresnel reflectance at incidence cosine cos_i into index eta (no total reflection)."""
-    cos_i = np.clip(cos_i, 0.0, 1.0)
-    cos_t = np.sqrt(np.maximum(1.0 - (1.0 - cos_i * cos_i) / (eta * eta), 0.0))
-    r_p = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    r_s = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    return 0.5 * (r_p * r_p + r_s * r_s)
-
-
 def longitudinal(sin_i, cos_i, sin_o, cos_o, v):
     """d'Eon's M_p = csch(1/v) / (2v) exp(-sin_i sin_o / v) I0(cos_i cos_o / v), unit integral against cos_i."""
     a = cos_i * cos_o / v
@@ -73,6 +65,11 @@ def trimmed_logistic(x, s):
     return e / (s * np.square(1.0 + e)) / cdf_span
 
 
+def offsets():
+    """The N_OFFSETS midpoints h over [-1, 1]."""
+    return (np.arange(N_OFFSETS) + 0.5) / N_OFFSETS * 2.0 - 1.0
+
+
 def attenuations(theta_o, h, prm: ChiangParams):
     """A_p(h) for p = R, TT, TRT, TRRT+ ((N, 3) each) and the refracted offsets gamma_t (N,), at theta_o."""
     sin_o, cos_o = math.sin(theta_o), math.cos(theta_o)
@@ -80,7 +77,7 @@ def attenuations(theta_o, h, prm: ChiangParams):
     eta_p = math.sqrt(prm.ior ** 2 - sin_o ** 2) / cos_o
     gamma_t = np.arcsin(h / eta_p)
     T = np.exp(-np.asarray(prm.sigma_a, float)[None] * (2.0 * np.cos(gamma_t) / cos_t)[:, None])
-    f = fresnel_dielectric(cos_o * np.sqrt(1.0 - h * h), prm.ior)[:, None]
+    f = fresnel(prm.ior, prm.ior, np.arccos(cos_o * np.sqrt(1.0 - h * h)))[:, None]   # at cos(theta_o) cos(gamma_o)
     a_r, a_tt = np.broadcast_to(f, T.shape), np.square(1.0 - f) * T
     a_trt = a_tt * T * f
     return (a_r, a_tt, a_trt, a_trt * f * T / (1.0 - T * f)), gamma_t
@@ -89,7 +86,7 @@ def attenuations(theta_o, h, prm: ChiangParams):
 def scattering_cos(theta_i, phi, theta_o, prm: ChiangParams, lobes=(0, 1, 2, 3)):
     """f(w_i, w_o) |cos theta_i| = sum_p M_p A_p N_p averaged over h, (..., 3); phi = phi_i - phi_o."""
     theta_i, phi = np.broadcast_arrays(np.asarray(theta_i, float), np.asarray(phi, float))
-    h = (np.arange(N_OFFSETS) + 0.5) / N_OFFSETS * 2.0 - 1.0
+    h = offsets()
     gamma_o = np.arcsin(h)
     atten, gamma_t = attenuations(theta_o, h, prm)
     v, s = prm.variances(), prm.logistic_scale()
@@ -110,5 +107,4 @@ def scattering_cos(theta_i, phi, theta_o, prm: ChiangParams, lobes=(0, 1, 2, 3))
 def furnace(theta_o, prm: ChiangParams):
     """The fibre's albedo at theta_o per lobe ((4, 3): mean_h A_p), what a white furnace shows (M_p and N_p
     integrate to 1)."""
-    h = (np.arange(N_OFFSETS) + 0.5) / N_OFFSETS * 2.0 - 1.0
-    return np.stack([a.mean(0) for a in attenuations(theta_o, h, prm)[0]])
+    return np.stack([a.mean(0) for a in attenuations(theta_o, offsets(), prm)[0]])

@@ -1,4 +1,5 @@
 """The Chiang oracle of the parity benchmark (precompute/chiang.py) against quadrature and its identities."""
+import dataclasses
 import math
 
 import numpy as np
@@ -40,7 +41,7 @@ def test_untilted_scattering_integrates_to_the_furnace_albedo(theta_o):
     x, w = np.polynomial.legendre.leggauss(n_t)
     theta_i, w_t = 0.5 * math.pi * x, 0.5 * math.pi * w
     phi = (np.arange(n_p) + 0.5) / n_p * 2 * math.pi - math.pi
-    untilted = chiang.ChiangParams(PRM.sigma_a, PRM.roughness, PRM.radial_roughness, 0.0, PRM.ior)
+    untilted = dataclasses.replace(PRM, offset=0.0)
     f = chiang.scattering_cos(theta_i[:, None], phi[None, :], theta_o, untilted)
     total = np.einsum("tpc,t->c", f, w_t * np.cos(theta_i)) * (2 * math.pi / n_p)
     assert total == pytest.approx(chiang.furnace(theta_o, untilted).sum(0), rel=3e-3)

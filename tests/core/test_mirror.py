@@ -1,4 +1,4 @@
-"""Every GLSL library shaders/X.glsl mirrors precompute/X.py (docs/contract.md §3): each of its functions has
+"""Every GLSL library shaders/X.glsl mirrors precompute/X.py (docs/contract.md §4): each of its functions has
 a twin of the same name there (a leading underscore allowed), or is listed below as GPU-only with the
 reason.  The pass stages (*_vert.glsl, *_frag.glsl) only wire inputs to outputs and have no twin."""
 import ast
